@@ -1,0 +1,1 @@
+"""The host: plans energy-optimal joint paths offline and (later) streams them to the controller."""

@@ -1,0 +1,57 @@
+"""``armhost``: the host's command line. One module per subcommand, each with ``add_parser()``.
+
+Errors the library raises on bad input become ``error: <message>`` on stderr and exit status 1
+(argparse's own usage errors exit with 2); ``--debug`` shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from host.cli import plan
+from host.errors import HostError
+from protocol.errors import ProtocolError
+
+__all__ = ["build_parser", "main"]
+
+SUBCOMMANDS = (plan,)
+
+
+class CliError(Exception):
+    """A bad command-line value found after parsing; the message names the argument."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="armhost",
+        description=(
+            "Host side of the arm simulator: plans minimum gravity-holding-energy joint paths "
+            "on the power map W = τ1² + τ2² of a two-link arm."
+        ),
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for module in SUBCOMMANDS:
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (CliError, HostError, ProtocolError, ValueError, OSError) as exc:
+        if args.debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,126 @@
+"""``armhost plan``: plan one move on the power map and print it."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from fractions import Fraction
+
+from host.cli.common import point_deg, step_deg, write_json_file
+from host.errors import GridError
+from host.grid import Grid, exact_decimal
+from host.planning import METHODS, PlanResult, plan
+from host.powermap import power_map
+from protocol.robot import Robot, load_robot
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    parser = sub.add_parser(
+        "plan",
+        help="plan a minimum-holding-energy joint path",
+        description=(
+            "Plan a joint path from START to GOAL on the gravity power map W = τ1² + τ2² over the "
+            "(θ1, θ2) grid, 8-connected, a diagonal move taking as long as an axial one. "
+            "Methods: exact = minimum ΣW over every node (start and goal included); "
+            "paper = the paper's flow chart (stops when the goal enters the open list); "
+            "equal-time = minimum ΣW with as many moves as the straight path; "
+            "linear = the straight joint path."
+        ),
+    )
+    parser.add_argument(
+        "--start", type=point_deg, required=True, metavar="θ1,θ2", help="start pose in degrees, e.g. 0,0"
+    )
+    parser.add_argument(
+        "--goal", type=point_deg, required=True, metavar="θ1,θ2", help="goal pose in degrees, e.g. 90,0"
+    )
+    parser.add_argument(
+        "--step",
+        type=step_deg,
+        default=None,
+        metavar="DEG",
+        help="grid step in degrees; must divide both ranges (default: the robot file's, 1)",
+    )
+    parser.add_argument("--method", choices=list(METHODS), default="exact", help="planner (default: exact)")
+    parser.add_argument(
+        "--robot",
+        metavar="FILE",
+        default=None,
+        help="robot description TOML (default: the packaged paper arm)",
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
+    parser.add_argument(
+        "--output", metavar="FILE", default=None, help="also write the full result as JSON to FILE"
+    )
+    parser.set_defaults(func=run)
+
+
+def _index(robot: Robot, grid: Grid, point: tuple[str, str], what: str) -> tuple[int, int]:
+    for name, text, (lo, hi) in (
+        ("θ1", point[0], robot.limits.theta1_deg),
+        ("θ2", point[1], robot.limits.theta2_deg),
+    ):
+        if not exact_decimal(lo, what) <= exact_decimal(text, what) <= exact_decimal(hi, what):
+            raise GridError(f"{what}: {name} = {text}° is outside the joint limits [{lo:g}°, {hi:g}°]")
+    return grid.index_of(point, what)
+
+
+def run(args: argparse.Namespace) -> int:
+    began = time.perf_counter()
+    robot = load_robot(args.robot)
+    try:
+        grid = Grid.for_robot(robot, args.step)
+    except GridError as exc:
+        where = "--step" if args.step is not None else f"grid in {args.robot or 'the robot file'}"
+        raise GridError(f"{where}: {str(exc).removeprefix('step: ')}") from None
+    start = _index(robot, grid, args.start, "--start")
+    goal = _index(robot, grid, args.goal, "--goal")
+    costs = power_map(robot, grid)
+    result = plan(costs, grid, start, goal, args.method, velocity_limit_rad_s=robot.limits.velocity_rad_s)
+    payload = result.to_json()
+    payload["robot"] = robot.name
+    payload["velocity_limit_rad_s"] = robot.limits.velocity_rad_s
+    if args.output:
+        write_json_file(args.output, payload)
+    if args.json:
+        print(json.dumps(payload))
+        return 0
+    baseline = None
+    if args.method != "linear":
+        baseline = plan(costs, grid, start, goal, "linear", velocity_limit_rad_s=robot.limits.velocity_rad_s)
+    print(_summary(result, baseline, robot, time.perf_counter() - began))
+    if args.output:
+        print(f"wrote {args.output}")
+    return 0
+
+
+def _deg(value: float) -> str:
+    return f"{float(Fraction(value).limit_denominator(10**6)):g}°"
+
+
+def _summary(result: PlanResult, baseline: PlanResult | None, robot: Robot, wall_s: float) -> str:
+    deg = result.path_deg
+    (s1, s2), (g1, g2) = deg[0], deg[-1]
+    p1, p2 = result.peak_deg()
+    lines = [
+        f"{result.method} path ({_deg(s1)}, {_deg(s2)}) → ({_deg(g1)}, {_deg(g2)}) "
+        f"on the {result.grid.step_deg:g}° grid of {robot.name}",
+        f"  moves            {result.moves}, {result.duration_s:.3f} s at "
+        f"{robot.limits.velocity_rad_s:g} rad/s",
+        f"  ΣW (all nodes)   {result.cost:.6f} N²·m²",
+        f"  E (eq. 11)       {result.intermediate_cost:.6f} N²·m² (intermediate nodes only)",
+        f"  farthest from θ2 = {_deg(s2)}: ({_deg(p1)}, {_deg(p2)})",
+    ]
+    if baseline is not None:
+        saving = 100.0 * (1.0 - result.cost / baseline.cost) if baseline.cost > 0 else 0.0
+        lines.append(
+            f"  vs linear        ΣW {baseline.cost:.6f} in {baseline.moves} moves: "
+            f"{abs(saving):.1f}% {'less' if saving >= 0 else 'more'}"
+        )
+    lines.append(
+        f"  search           {result.nodes_expanded} nodes in {result.plan_ms:.2f} ms "
+        f"({wall_s * 1e3:.0f} ms with the map)"
+    )
+    return "\n".join(lines)
