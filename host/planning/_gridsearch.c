@@ -22,7 +22,8 @@
  * search(costs, start_row, start_col, goal_row, goal_col, mode, heuristic)
  *   costs: C-contiguous 2-D float64 buffer, every value finite and >= 0 (else ValueError)
  *   mode: 0 = exact (stop when the goal is popped), 1 = paper (stop when the goal is discovered)
- *   returns (cost, nodes_expanded, path) with path the bytes of an int64 array of flat indices
+ *   returns (cost, nodes_expanded, path) with path the bytes of an int64 array of flat indices,
+ *   or None when no path joins start and goal
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -269,8 +270,8 @@ static PyObject *search(PyObject *self, PyObject *args) {
                      "costs must be finite and non-negative; node (%zd, %zd) is not",
                      res.bad_index / cols, res.bad_index % cols);
         break;
-    default:
-        PyErr_SetString(PyExc_LookupError, "no path joins start and goal");
+    default: /* no path: None, and the Python wrapper raises its own error */
+        out = Py_NewRef(Py_None);
     }
     free(res.path);
 release:

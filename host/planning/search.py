@@ -30,18 +30,18 @@ def search(
     Raises ``ValueError`` for a negative or non-finite cost, ``IndexError`` for a point off the array.
     """
     costs = np.ascontiguousarray(costs, dtype=np.float64)
-    try:
-        cost, expanded, raw = _gridsearch.search(
-            costs,
-            start[0],
-            start[1],
-            goal[0],
-            goal[1],
-            1 if stop_on_discovery else 0,
-            heuristic and not stop_on_discovery,
-        )
-    except LookupError as exc:
-        raise NoPathError(str(exc)) from exc
+    found = _gridsearch.search(
+        costs,
+        start[0],
+        start[1],
+        goal[0],
+        goal[1],
+        1 if stop_on_discovery else 0,
+        heuristic and not stop_on_discovery,
+    )
+    if found is None:
+        raise NoPathError("no path joins start and goal")
+    cost, expanded, raw = found
     flat = np.frombuffer(raw, dtype=np.int64)
     path = np.stack(np.divmod(flat, costs.shape[1]), axis=1)
     return path, cost, expanded

@@ -1,0 +1,131 @@
+"""``armhost plan`` as a user runs it: JSON and summary output, and every kind of bad input."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from importlib import resources
+from pathlib import Path
+
+import pytest
+
+from host.cli import main
+
+KEYS = {"method", "step_deg", "start_deg", "goal_deg", "path_deg", "moves", "cost",
+        "intermediate_cost", "duration_s", "nodes_expanded", "plan_ms"}  # fmt: skip
+
+
+def run_cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize(
+    ("method", "moves", "cost"),
+    [
+        ("exact", 114, 0.037809),
+        ("paper", 114, 0.037809),
+        ("equal-time", 90, 0.039019),
+        ("linear", 90, 0.049056),
+    ],
+)
+def test_plan_json(capsys: pytest.CaptureFixture[str], method: str, moves: int, cost: float) -> None:
+    code, out, err = run_cli(capsys, "plan", "--start", "0,0", "--goal", "90,0", "--method", method, "--json")
+    assert code == 0 and err == ""
+    doc = json.loads(out)
+    assert doc.keys() >= KEYS
+    assert doc["method"] == method and doc["moves"] == moves
+    assert doc["cost"] == pytest.approx(cost, abs=5e-7)
+    assert doc["start_deg"] == [0.0, 0.0] and doc["goal_deg"] == [90.0, 0.0]
+    assert doc["path_deg"][0] == [0.0, 0.0] and doc["path_deg"][-1] == [90.0, 0.0]
+    assert len(doc["path_deg"]) == moves + 1
+    assert doc["step_deg"] == 1.0
+
+
+def test_plan_summary_and_output_file(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    target = tmp_path / "plan.json"
+    code, out, _ = run_cli(capsys, "plan", "--start", "0,0", "--goal", "90,0", "--output", str(target))
+    assert code == 0
+    assert "moves            114" in out and "0.037809" in out and "(57°, 57°)" in out
+    assert "22.9% less" in out  # against the linear path's 0.049056
+    doc = json.loads(target.read_text())
+    assert doc["moves"] == 114 and len(doc["path_deg"]) == 115
+
+
+def test_plan_other_step(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run_cli(
+        capsys, "plan", "--start", "10.5,-20", "--goal", "120,30.5", "--step", "0.5", "--json"
+    )
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["start_deg"] == [10.5, -20.0] and doc["goal_deg"] == [120.0, 30.5] and doc["step_deg"] == 0.5
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--start", "0.5,0", "--goal", "90,0"], r"error: --start: θ1 = 0\.5° is not on the 1° grid"),
+        (["--start", "0,0", "--goal", "190,0"], r"error: --goal: θ1 = 190° is outside the joint limits"),
+        (["--start", "0,-181", "--goal", "90,0"], r"error: --start: θ2 = -181° is outside the joint limits"),
+        (["--start", "0,0", "--goal", "90,0", "--step", "0.7"], r"error: --step: 0\.7° does not divide"),
+        (
+            ["--start", "0,0", "--goal", "90,0", "--robot", "/nonexistent/arm.toml"],
+            r"error: cannot read robot",
+        ),
+    ],
+)
+def test_plan_bad_values(capsys: pytest.CaptureFixture[str], argv: list[str], message: str) -> None:
+    code, out, err = run_cli(capsys, "plan", *argv)
+    assert code == 1 and out == ""
+    assert err.count("\n") == 1, "one line, no traceback"
+    assert re.search(message, err), err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--start", "0", "--goal", "90,0"], "argument --start: expected two angles"),
+        (["--start", "zero,0", "--goal", "90,0"], "argument --start: 'zero' is not a number"),
+        (["--start", "0,0", "--goal", "nan,0"], "argument --goal: 'nan' is not a finite angle"),
+        (["--start", "0,0", "--goal", "90,0", "--step", "-1"], "argument --step: must be a positive"),
+        (["--start", "0,0", "--goal", "90,0", "--method", "fast"], "argument --method: invalid choice"),
+        (["--goal", "90,0"], "the following arguments are required: --start"),
+    ],
+)
+def test_plan_malformed_arguments(capsys: pytest.CaptureFixture[str], argv: list[str], message: str) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main(["plan", *argv])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "error: " in err and message in err and "Traceback" not in err
+
+
+def test_broken_robot_file_names_the_key(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    text = resources.files("protocol.data").joinpath("paper_arm.toml").read_text("utf-8")
+    bad = tmp_path / "arm.toml"
+    bad.write_text(text.replace("m1 = 0.012", "m1 = -0.012"))
+    code, _, err = run_cli(capsys, "plan", "--start", "0,0", "--goal", "90,0", "--robot", str(bad))
+    assert code == 1 and err.startswith("error: mass.m1: must be positive")
+
+
+def test_debug_shows_traceback() -> None:
+    with pytest.raises(ValueError, match="not on the 1° grid"):
+        main(["--debug", "plan", "--start", "0.5,0", "--goal", "90,0"])
+
+
+def test_module_and_console_script_entry_points() -> None:
+    args = ["plan", "--start", "0,0", "--goal", "90,0", "--json"]
+    via_module = subprocess.run(
+        [sys.executable, "-m", "host", *args], capture_output=True, text=True, check=True
+    )
+    script = Path(sys.executable).with_name("armhost")
+    via_script = subprocess.run([str(script), *args], capture_output=True, text=True, check=True)
+    for proc in (via_module, via_script):
+        assert json.loads(proc.stdout)["moves"] == 114
+    help_text = subprocess.run(
+        [str(script), "plan", "--help"], capture_output=True, text=True, check=True
+    ).stdout
+    assert "--method" in help_text and "equal-time" in help_text
