@@ -29,12 +29,16 @@ def power_map(robot: Robot, grid: Grid) -> np.ndarray:
     """Eq. 8: W = τ1² + τ2² on every grid node, shape ``grid.shape``, C-contiguous float64."""
     t1 = np.radians(grid.theta1_deg())[:, None]
     t2 = np.radians(grid.theta2_deg())[None, :]
-    # cos(θ1 + θ2) from the angle-sum identity: two outer products instead of 6.5 M cosines.
-    cos_sum = np.cos(t1) * np.cos(t2) - np.sin(t1) * np.sin(t2)
-    elbow = (robot.m2 * robot.g * robot.l2) * cos_sum
+    # cos(θ1 + θ2) from the angle-sum identity (two outer products instead of 6.5 M cosines), and
+    # every later step in place, so that the peak is two maps, not five.
+    elbow = np.cos(t1) * np.cos(t2)
+    sin_sin = np.sin(t1) * np.sin(t2)
+    elbow -= sin_sin
+    del sin_sin
+    elbow *= robot.m2 * robot.g * robot.l2
     shoulder = elbow + (robot.m1 + robot.m2) * robot.g * robot.l1 * np.cos(t1)
-    shoulder *= shoulder
-    elbow *= elbow
+    np.square(shoulder, out=shoulder)
+    np.square(elbow, out=elbow)
     shoulder += elbow
     return np.ascontiguousarray(shoulder)
 

@@ -136,17 +136,23 @@ static void run_search(const double *w, Py_ssize_t rows, Py_ssize_t cols, Py_ssi
         for (Py_ssize_t r = 0; r < rows; r++) {
             const double *row = w + r * cols;
             double m = INFINITY;
+            int bad = 0; /* branch-free inner loop, so the compiler can vectorise it */
             for (Py_ssize_t c = 0; c < cols; c++) {
-                double v = row[c];
-                if (!(v >= 0.0) || v == INFINITY) { /* NaN fails v >= 0 */
-                    res->error = 2;
-                    res->bad_index = r * cols + c;
-                    free(rmin);
-                    free(cmin);
-                    goto done;
-                }
-                if (v < m) m = v;
-                if (v < cmin[c]) cmin[c] = v;
+                const double v = row[c];
+                bad |= !(v >= 0.0 && v < INFINITY); /* NaN fails both comparisons */
+                m = v < m ? v : m;
+                cmin[c] = v < cmin[c] ? v : cmin[c];
+            }
+            if (bad) {
+                for (Py_ssize_t c = 0; c < cols; c++)
+                    if (!(row[c] >= 0.0 && row[c] < INFINITY)) {
+                        res->bad_index = r * cols + c;
+                        break;
+                    }
+                res->error = 2;
+                free(rmin);
+                free(cmin);
+                goto done;
             }
             rmin[r] = m;
         }
