@@ -1,0 +1,510 @@
+"""The session layer, both roles side by side: the host's :class:`HostClient` and the device's
+:class:`DeviceEndpoint` (docs/PROTOCOL.md, "Session").
+
+Delivery contract: setpoints carry 16-bit sequence numbers; the device accepts only the next one
+expected, so every accepted setpoint is accepted once and in order; a gap is dropped and reported
+(``AckFlags.GAP``), a repeat ignored (``AckFlags.DUPLICATE``). The host keeps what is not yet
+acknowledged and sends it again from the first unacknowledged one (go-back-N) when acks stop
+advancing or report a gap.
+
+Flow control: the device's ``credit_limit`` = setpoints applied + FIFO depth (mod 2¹⁶). The host
+never sends a sequence number at or beyond it, so the FIFO cannot overflow; since the limit never
+decreases, a late or reordered ack is harmless.
+
+Watchdog: while streaming, if ``watchdog_ticks`` pass after both the last setpoint received and
+the target tick of the last one accepted, the device latches ``FaultCode.WATCHDOG``, decelerates
+and holds against gravity, and refuses setpoints until ``ClearFault``. Silence from the host (no
+message at all) for ``host_timeout_ticks`` while enabled latches ``FaultCode.HOST_LOST``.
+
+The device endpoint reads no clock: it runs on the firmware's integer ticks, passed in. The host
+client's clock is a constructor parameter (``time.monotonic`` by default).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from protocol.errors import DeviceFaultError, SchemaMismatchError, SessionError, TransportTimeoutError
+from protocol.messages import (
+    FAULT_TEXT,
+    PROTOCOL_VERSION,
+    Ack,
+    AckFlags,
+    Command,
+    CommandCode,
+    CommandResult,
+    CommandStatus,
+    DeviceInfo,
+    DeviceState,
+    FaultCode,
+    FaultReport,
+    Heartbeat,
+    Hello,
+    HostHeartbeat,
+    Message,
+    Reject,
+    Setpoint,
+    Stop,
+)
+from protocol.transport.base import Transport
+
+__all__ = ["DeviceConfig", "DeviceEndpoint", "HostClient", "seq_diff"]
+
+SEQ_MOD = 1 << 16
+LATCHED = frozenset(c for c in FaultCode if c not in (FaultCode.NONE, FaultCode.NOT_ENABLED))
+
+
+def seq_diff(a: int, b: int) -> int:
+    """Signed distance ``a − b`` of two 16-bit sequence numbers, in [−32768, 32767]."""
+    return ((a - b + 0x8000) & 0xFFFF) - 0x8000
+
+
+@dataclass(frozen=True, slots=True)
+class DeviceConfig:
+    """The device's session parameters (announced in :class:`DeviceInfo`). Times are in ticks."""
+
+    node_id: int = 1
+    joint_count: int = 3
+    fifo_depth: int = 32
+    control_rate_hz: int = 1000
+    watchdog_ticks: int = 100
+    host_timeout_ticks: int = 1000
+    heartbeat_ticks: int = 100
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.fifo_depth <= 255:
+            raise ValueError("fifo_depth must be 1..255")
+        if not 1 <= self.joint_count <= 4:
+            raise ValueError("joint_count must be 1..4")
+        for name in ("watchdog_ticks", "host_timeout_ticks", "heartbeat_ticks", "control_rate_hz"):
+            if not 1 <= getattr(self, name) <= 0xFFFF:
+                raise ValueError(f"{name} must be 1..65535")
+
+
+Validator = Callable[[Setpoint], FaultCode | None]
+
+
+class DeviceEndpoint:
+    """The device's side of the session, driven by the firmware's ticks.
+
+    Each tick the firmware calls :meth:`take_due` (setpoints whose target tick has come, in order)
+    and, between control interrupts, :meth:`service` (receive, watchdogs, heartbeat, acks).
+    ``validate`` judges each in-order setpoint before it is accepted (joint and velocity limits);
+    a reason it returns rejects the setpoint, which is never applied, and latches that fault.
+    """
+
+    def __init__(self, transport: Transport, config: DeviceConfig, validate: Validator | None = None) -> None:
+        self.transport = transport
+        self.config = config
+        self.validate = validate
+        self.state = DeviceState.DISABLED
+        self.faults = 0  # bit k = FaultCode k latched
+        self.fifo: deque[Setpoint] = deque()
+        self.tick = 0
+        self.events: deque[str] = deque(maxlen=256)  # a readable log of protocol events
+        self._reset_stream()
+        self._last_host_tick = 0
+        self._next_heartbeat = 0
+
+    def _reset_stream(self) -> None:
+        self.fifo.clear()
+        self.expected_seq = 0
+        self.applied = 0  # setpoints taken from the FIFO since the session began
+        self.last_applied_seq = 0
+        self._ack_due = False
+        self._ack_flags = AckFlags.NONE
+        self._last_rx_tick = self.tick
+        self._last_target_tick = self.tick
+
+    # --- firmware-facing -----------------------------------------------------------------------------
+
+    def service(self, tick: int) -> None:
+        """Handle everything received, run the watchdogs, send a heartbeat and an ack when due."""
+        self.tick = tick
+        transport = self.transport
+        message = transport.recv(0)
+        while message is not None:
+            self._last_host_tick = tick
+            self._handle(message)
+            message = transport.recv(0)
+        self._watchdogs(tick)
+        if tick >= self._next_heartbeat:
+            self._next_heartbeat = tick + self.config.heartbeat_ticks
+            transport.send(Heartbeat(tick & 0xFFFFFFFF, self.state, self.faults))
+        if self._ack_due:
+            self._send_ack()
+
+    def take_due(self, tick: int) -> list[Setpoint]:
+        """Pop the setpoints due at ``tick`` (target tick ≤ tick), in sequence order."""
+        fifo = self.fifo
+        if not fifo or fifo[0].target_tick > tick or self.state is not DeviceState.STREAMING:
+            return []
+        due = []
+        while fifo and fifo[0].target_tick <= tick:
+            due.append(fifo.popleft())
+        self.applied += len(due)
+        self.last_applied_seq = due[-1].seq
+        self._ack_due = True
+        return due
+
+    def peek(self) -> Setpoint | None:
+        """The next setpoint in the FIFO (for interpolation), or ``None``."""
+        return self.fifo[0] if self.fifo else None
+
+    def latch(self, code: FaultCode, detail: int = 0) -> None:
+        """Latch a fault: drop the FIFO, hold, refuse setpoints until ClearFault, and report it."""
+        if code not in LATCHED:
+            raise ValueError(f"{code!r} is not a latched fault")
+        first = not self.faults & (1 << code)
+        self.faults |= 1 << code
+        if self.state is not DeviceState.DISABLED:
+            self.state = DeviceState.FAULT
+        self.fifo.clear()
+        if first:
+            self.events.append(f"tick {self.tick}: fault {code.name}: {FAULT_TEXT[code]}")
+            self.transport.send(FaultReport(self.tick & 0xFFFFFFFF, code, 1, detail & 0xFFFF))
+
+    @property
+    def credit_limit(self) -> int:
+        return (self.applied + self.config.fifo_depth) % SEQ_MOD
+
+    # --- protocol ------------------------------------------------------------------------------------
+
+    def _handle(self, message: Message) -> None:
+        if isinstance(message, Setpoint):
+            self._on_setpoint(message)
+        elif isinstance(message, HostHeartbeat):
+            pass
+        elif isinstance(message, Hello):
+            self._on_hello(message)
+        elif isinstance(message, Command):
+            self._on_command(message.code)
+        elif isinstance(message, Stop):
+            if self.state is DeviceState.STREAMING:
+                self.state = DeviceState.HOLDING
+                self.events.append(f"tick {self.tick}: stop: holding, {len(self.fifo)} setpoints dropped")
+            self.fifo.clear()
+            self._ack_due = True
+            self._next_heartbeat = self.tick  # confirm the state at once
+        # Messages only a device sends are ignored: they can only be echoes or foreign traffic.
+
+    def _on_hello(self, hello: Hello) -> None:
+        cfg = self.config
+        if (
+            hello.protocol_version == PROTOCOL_VERSION
+            and hello.schema_fingerprint == self.transport.fingerprint
+        ):
+            if self.state is DeviceState.STREAMING:
+                self.state = DeviceState.HOLDING
+            self._reset_stream()
+            self.events.append(f"tick {self.tick}: session opened")
+        else:
+            self.events.append(f"tick {self.tick}: hello refused: schema 0x{hello.schema_fingerprint:08x}")
+        self.transport.send(
+            DeviceInfo(
+                PROTOCOL_VERSION, self.transport.fingerprint, cfg.node_id, cfg.fifo_depth,
+                cfg.control_rate_hz, cfg.joint_count, cfg.watchdog_ticks, cfg.host_timeout_ticks,
+                self.state, self.faults,
+            )
+        )  # fmt: skip
+        for code in LATCHED:  # report faults latched before this session
+            if self.faults & (1 << code):
+                self.transport.send(FaultReport(self.tick & 0xFFFFFFFF, code, 1, 0))
+
+    def _on_command(self, code: CommandCode) -> None:
+        status = CommandStatus.OK
+        if code is CommandCode.ENABLE:
+            if self.state is DeviceState.DISABLED:
+                self.state = DeviceState.FAULT if self.faults else DeviceState.HOLDING
+            if self.faults:
+                status = CommandStatus.REFUSED
+        elif code is CommandCode.DISABLE:
+            self.state = DeviceState.DISABLED
+            self.fifo.clear()
+        elif code is CommandCode.CLEAR_FAULT:
+            cleared = self.faults
+            self.faults = 0
+            if self.state is DeviceState.FAULT:
+                self.state = DeviceState.HOLDING
+            for c in LATCHED:
+                if cleared & (1 << c):
+                    self.transport.send(FaultReport(self.tick & 0xFFFFFFFF, c, 0, 0))
+            if cleared:
+                self.events.append(f"tick {self.tick}: faults cleared")
+        self.transport.send(CommandResult(code, status, self.state))
+
+    def _on_setpoint(self, sp: Setpoint) -> None:
+        self._ack_due = True
+        if self.state is DeviceState.FAULT or self.state is DeviceState.DISABLED:
+            refusal = FaultCode.NOT_ENABLED if self.state is DeviceState.DISABLED else self._first_fault()
+            self.transport.send(Reject(sp.seq, refusal))
+            return
+        ahead = seq_diff(sp.seq, self.expected_seq)
+        if ahead < 0:
+            self._ack_flags |= AckFlags.DUPLICATE
+            return
+        if ahead > 0:
+            self._ack_flags |= AckFlags.GAP
+            return
+        reason: FaultCode | None = None
+        if len(sp.position) != self.config.joint_count:
+            reason = FaultCode.BAD_SETPOINT
+        elif self.validate is not None:
+            reason = self.validate(sp)
+        if reason is not None:
+            self.transport.send(Reject(sp.seq, reason))
+            self.latch(reason, sp.seq)
+            return
+        if len(self.fifo) >= self.config.fifo_depth:
+            self.latch(FaultCode.FIFO_OVERFLOW, sp.seq)
+            return
+        self.fifo.append(sp)
+        self.expected_seq = (self.expected_seq + 1) & 0xFFFF
+        self._last_rx_tick = self.tick
+        self._last_target_tick = sp.target_tick
+        self.state = DeviceState.STREAMING
+
+    def _first_fault(self) -> FaultCode:
+        for code in LATCHED:
+            if self.faults & (1 << code):
+                return code
+        return FaultCode.NONE
+
+    def _watchdogs(self, tick: int) -> None:
+        cfg = self.config
+        if self.state is DeviceState.STREAMING:
+            deadline = max(self._last_rx_tick, self._last_target_tick) + cfg.watchdog_ticks
+            if tick >= deadline:
+                self.latch(FaultCode.WATCHDOG)
+        enabled = self.state is DeviceState.STREAMING or self.state is DeviceState.HOLDING
+        if enabled and tick - self._last_host_tick >= cfg.host_timeout_ticks:
+            self.latch(FaultCode.HOST_LOST)
+
+    def _send_ack(self) -> None:
+        self.transport.send(
+            Ack(
+                self.expected_seq,
+                self.credit_limit,
+                self.last_applied_seq,
+                self.config.fifo_depth - len(self.fifo),
+                self._ack_flags,
+            )
+        )
+        self._ack_due = False
+        self._ack_flags = AckFlags.NONE
+
+
+class HostClient:
+    """The host's side: handshake, commands, and setpoint streaming with flow control and
+    retransmission. Call :meth:`pump` often (or use :meth:`wait_until`); it raises
+    :class:`DeviceFaultError` when the device reports a fault and :class:`TransportTimeoutError`
+    when the device falls silent for ``device_timeout`` seconds."""
+
+    def __init__(
+        self,
+        transport: Transport,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        retransmit_timeout: float = 0.05,
+        heartbeat_period: float = 0.1,
+        reply_timeout: float = 0.5,
+        device_timeout: float = 2.0,
+        retries: int = 4,
+    ) -> None:
+        self.transport = transport
+        self.clock = clock
+        self.retransmit_timeout = retransmit_timeout
+        self.heartbeat_period = heartbeat_period
+        self.reply_timeout = reply_timeout
+        self.device_timeout = device_timeout
+        self.retries = retries
+        self.info: DeviceInfo | None = None
+        self.device_state: DeviceState | None = None
+        self.device_faults = 0
+        self.on_message: Callable[[Message], None] | None = None  # telemetry, analyzer readings, …
+        self.fault: DeviceFaultError | None = None
+        self.retransmissions = 0
+        self._replies: deque[Message] = deque()
+        self._reset_stream()
+        self._heartbeats = 0
+        now = clock()
+        self._next_heartbeat = now
+        self._last_rx = now
+
+    def _reset_stream(self) -> None:
+        self._pending: deque[Setpoint] = deque()  # from acked onwards: sent-unacked, then unsent
+        self.submitted = 0  # absolute counts of setpoints (sequence numbers unwrapped)
+        self.acked = 0
+        self.applied = 0
+        self._sent = 0  # next absolute index to transmit
+        self._sent_high = 0
+        self._credit = 0
+        self._progress_at = self.clock()
+        self._rewound_at = -1
+
+    # --- session -------------------------------------------------------------------------------------
+
+    def connect(self) -> DeviceInfo:
+        """Handshake; raises :class:`SchemaMismatchError` if the device speaks another schema."""
+        hello = Hello(PROTOCOL_VERSION, self.transport.fingerprint)
+        info = self._request(hello, lambda m: isinstance(m, DeviceInfo))
+        assert isinstance(info, DeviceInfo)
+        if info.protocol_version != PROTOCOL_VERSION or info.schema_fingerprint != self.transport.fingerprint:
+            raise SchemaMismatchError(
+                f"device speaks protocol {info.protocol_version} schema 0x{info.schema_fingerprint:08x}, "
+                f"this host {PROTOCOL_VERSION} schema 0x{self.transport.fingerprint:08x}: "
+                "build both from the same protocol definitions"
+            )
+        self.info = info
+        self.device_state, self.device_faults = info.state, info.faults
+        self._reset_stream()
+        self._credit = info.fifo_depth
+        return info
+
+    def command(self, code: CommandCode) -> CommandResult:
+        """Send a command and wait for its result (commands are idempotent, so retries are safe)."""
+        result = self._request(Command(code), lambda m: isinstance(m, CommandResult) and m.code == code)
+        assert isinstance(result, CommandResult)
+        self.device_state = result.state
+        if code is CommandCode.CLEAR_FAULT:
+            self.fault = None
+            self.device_faults = 0
+        return result
+
+    def enable(self) -> CommandResult:
+        return self.command(CommandCode.ENABLE)
+
+    def disable(self) -> CommandResult:
+        return self.command(CommandCode.DISABLE)
+
+    def clear_fault(self) -> CommandResult:
+        return self.command(CommandCode.CLEAR_FAULT)
+
+    def stop(self) -> None:
+        """End the stream: the device drops what it has not applied, decelerates and holds."""
+        self._request(Stop(0), lambda m: isinstance(m, Heartbeat) and m.state is not DeviceState.STREAMING)
+        self._pending.clear()
+        self.submitted = self._sent = self._sent_high = self.acked
+
+    def _request(self, message: Message, is_reply: Callable[[Message], bool]) -> Message:
+        for stale in [r for r in self._replies if is_reply(r)]:
+            self._replies.remove(stale)
+        for _ in range(self.retries + 1):
+            self.transport.send(message)
+            deadline = self.clock() + self.reply_timeout
+            while self.clock() < deadline:
+                self._receive(min(0.01, max(0.0, deadline - self.clock())), check_faults=False)
+                for reply in list(self._replies):
+                    if is_reply(reply):
+                        self._replies.remove(reply)
+                        return reply
+        raise TransportTimeoutError(
+            f"no reply to {type(message).__name__} after {self.retries + 1} tries of {self.reply_timeout:g} s"
+        )
+
+    # --- streaming -----------------------------------------------------------------------------------
+
+    def submit(self, target_tick: int, position: Sequence[float], velocity: Sequence[float],
+               torque: Sequence[float]) -> int:  # fmt: skip
+        """Queue a setpoint; returns its absolute index (its sequence number is that mod 2¹⁶)."""
+        index = self.submitted
+        self._pending.append(
+            Setpoint(index & 0xFFFF, target_tick, tuple(position), tuple(velocity), tuple(torque))
+        )
+        self.submitted += 1
+        return index
+
+    @property
+    def in_flight(self) -> int:
+        return self._sent - self.acked
+
+    def pump(self, timeout: float = 0.0) -> None:
+        """Receive what arrived (waiting up to ``timeout`` for the first), then send what the credit
+        allows, retransmit when due and send a heartbeat when due."""
+        self._receive(timeout, check_faults=True)
+        now = self.clock()
+        if self._sent > self.acked and now - self._progress_at > self.retransmit_timeout:
+            self._rewind(now)
+        limit = min(self._credit, self.submitted)
+        pending, send = self._pending, self.transport.send
+        while self._sent < limit:
+            send(pending[self._sent - self.acked])
+            self._sent += 1
+        self._sent_high = max(self._sent_high, self._sent)
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = now + self.heartbeat_period
+            self._heartbeats += 1
+            send(HostHeartbeat(self._heartbeats & 0xFFFFFFFF))
+
+    def wait_until(self, done: Callable[[], bool], timeout: float) -> None:
+        """Pump until ``done()``; raises :class:`TransportTimeoutError` after ``timeout`` seconds."""
+        deadline = self.clock() + timeout
+        while not done():
+            if self.clock() > deadline:
+                raise TransportTimeoutError(f"timed out after {timeout:g} s")
+            self.pump(0.001)
+
+    def _rewind(self, now: float) -> None:
+        if self._sent > self.acked:
+            self.retransmissions += self._sent - self.acked
+            self._sent = self.acked
+        self._progress_at = now
+        self._rewound_at = self.acked
+
+    def _receive(self, timeout: float, check_faults: bool) -> None:
+        transport = self.transport
+        message = transport.recv(timeout)
+        now = self.clock()
+        if message is None and now - self._last_rx > self.device_timeout:
+            raise TransportTimeoutError(f"the device has been silent for {now - self._last_rx:.1f} s")
+        while message is not None:
+            self._last_rx = now
+            self._handle(message, now)
+            message = transport.recv(0)
+        if check_faults and self.fault is not None:
+            raise self.fault
+
+    def _unwrap(self, seq: int, reference: int) -> int:
+        return reference + seq_diff(seq, reference & 0xFFFF)
+
+    def _handle(self, message: Message, now: float) -> None:
+        if isinstance(message, Ack):
+            acked = self._unwrap(message.next_seq, self.acked)
+            if acked > self._sent_high:
+                raise SessionError(
+                    f"device acknowledged setpoint {acked - 1}, never sent (sent {self._sent_high})"
+                )
+            if acked > self.acked:
+                for _ in range(acked - self.acked):
+                    self._pending.popleft()
+                self.acked = acked
+                self._progress_at = now
+                self._sent = max(self._sent, acked)
+            self._credit = max(self._credit, self._unwrap(message.credit_limit, self.acked))
+            self.applied = max(self.applied, self._credit - (self.info.fifo_depth if self.info else 0))
+            if message.flags & AckFlags.GAP and self._rewound_at != self.acked:
+                self._rewind(now)
+        elif isinstance(message, Reject):
+            self.fault = DeviceFaultError(
+                f"device rejected setpoint {message.seq}: {FAULT_TEXT[message.reason]}", message.reason
+            )
+        elif isinstance(message, FaultReport):
+            if message.active:
+                self.device_faults |= 1 << message.code
+                if self.fault is None:
+                    self.fault = DeviceFaultError(f"device fault: {FAULT_TEXT[message.code]}", message.code)
+        elif isinstance(message, Heartbeat):
+            self.device_state, self.device_faults = message.state, message.faults
+            self._replies.append(message)
+            if message.state is DeviceState.FAULT and self.fault is None:
+                code = next((c for c in LATCHED if message.faults & (1 << c)), FaultCode.NONE)
+                self.fault = DeviceFaultError(f"device in fault: {FAULT_TEXT[code]}", code)
+        elif isinstance(message, DeviceInfo | CommandResult):
+            self._replies.append(message)
+        elif self.on_message is not None:
+            self.on_message(message)
+        if len(self._replies) > 64:
+            self._replies.popleft()

@@ -1,0 +1,91 @@
+"""The transport base class: it owns ``send``, ``recv(timeout)`` and the timeout loop; each backend
+implements only the raw parts (python-can's ``BusABC`` pattern)."""
+
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from collections import deque
+from types import TracebackType
+
+from protocol.crc import crc16_seed
+from protocol.errors import TransportClosedError, TransportTimeoutError
+from protocol.messages import SCHEMA_FINGERPRINT, Message
+
+__all__ = ["Transport"]
+
+
+class Transport(ABC):
+    """A message link to one device, identified by ``node_id``.
+
+    ``recv(timeout)`` returns the next message or ``None`` when ``timeout`` (seconds; 0 polls,
+    ``None`` waits forever) passes; :meth:`recv_or_raise` raises :class:`TransportTimeoutError`
+    instead. The transport never reads the clock except to bound a blocking wait, so code driven by
+    ticks can poll it with ``timeout=0``. Use it as a context manager to close it.
+    """
+
+    def __init__(self, node_id: int, fingerprint: int = SCHEMA_FINGERPRINT) -> None:
+        self.node_id = node_id
+        self.fingerprint = fingerprint
+        self.seed = crc16_seed(fingerprint)
+        self._inbox: deque[Message] = deque()
+        self._closed = False
+        self.sent = 0
+        self.received = 0
+
+    @abstractmethod
+    def _send_raw(self, message: Message) -> None:
+        """Put one message on the link."""
+
+    @abstractmethod
+    def _recv_raw(self, timeout: float) -> list[Message]:
+        """Wait up to ``timeout`` seconds for bytes or frames; return the messages they completed."""
+
+    def _close_raw(self) -> None:  # noqa: B027 - optional hook
+        """Release the link (a backend that owns nothing needs no override)."""
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """Counters of what the link saw: sent, received, and the backend's drops."""
+        return {"sent": self.sent, "received": self.received}
+
+    def send(self, message: Message) -> None:
+        if self._closed:
+            raise TransportClosedError("transport is closed")
+        self._send_raw(message)
+        self.sent += 1
+
+    def recv(self, timeout: float | None = 0.0) -> Message | None:
+        if self._inbox:
+            self.received += 1
+            return self._inbox.popleft()
+        if self._closed:
+            raise TransportClosedError("transport is closed")
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            remaining = 0.1 if deadline is None else max(0.0, deadline - time.monotonic())
+            self._inbox.extend(self._recv_raw(remaining))
+            if self._inbox:
+                self.received += 1
+                return self._inbox.popleft()
+            if deadline is not None and time.monotonic() >= deadline:
+                return None
+
+    def recv_or_raise(self, timeout: float) -> Message:
+        message = self.recv(timeout)
+        if message is None:
+            raise TransportTimeoutError(f"no message within {timeout:g} s")
+        return message
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._close_raw()
+
+    def __enter__(self) -> Transport:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()

@@ -1,0 +1,96 @@
+"""CAN transport: the CAN mapping (:mod:`protocol.can_mapping`) over any python-can bus."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import can
+
+from protocol.can_mapping import CanReassembler, to_frames
+from protocol.errors import TransportClosedError, TransportError
+from protocol.messages import Message
+from protocol.transport.base import Transport
+
+__all__ = ["CanTransport"]
+
+
+class CanTransport(Transport):
+    """Messages over classic CAN with 11-bit identifiers. Frames of other node ids are ignored."""
+
+    def __init__(self, bus: can.BusABC, node_id: int = 1, *, own_bus: bool = True, **kwargs: Any) -> None:
+        super().__init__(node_id, **kwargs)
+        self.bus = bus
+        self._own_bus = own_bus
+        self.reassembler = CanReassembler(self.seed)
+        self._tag = 0
+        self.foreign = 0
+
+    @classmethod
+    def open(
+        cls,
+        *,
+        interface: str = "virtual",
+        channel: str | int = "armsim",
+        bitrate: int | None = 1_000_000,
+        node_id: int = 1,
+        **kwargs: Any,
+    ) -> CanTransport:
+        """Open a python-can bus (``interface``/``channel``/``bitrate``, as python-can names them)."""
+        options: dict[str, Any] = {"interface": interface, "channel": channel}
+        if bitrate is not None and interface != "virtual":
+            options["bitrate"] = bitrate
+        if interface == "slcan":
+            options["sleep_after_open"] = 0
+        try:
+            bus = can.Bus(**options)
+        except (can.CanError, OSError, ValueError, ImportError) as exc:
+            raise TransportError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
+        return cls(bus, node_id, **kwargs)
+
+    @property
+    def stats(self) -> dict[str, int]:
+        r = self.reassembler
+        return {
+            **super().stats,
+            "bad_frames": r.bad_frames,
+            "bad_setpoints": r.bad_setpoints,
+            "foreign": self.foreign,
+        }
+
+    def _send_raw(self, message: Message) -> None:
+        self._tag = (self._tag + 1) & 3
+        try:
+            for arbitration_id, data in to_frames(message, self.node_id, self.seed, self._tag):
+                self.bus.send(
+                    can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, check=True)
+                )
+        except can.CanError as exc:
+            raise TransportClosedError(f"CAN send failed: {exc}") from exc
+
+    def _recv_raw(self, timeout: float) -> list[Message]:
+        out: list[Message] = []
+        try:
+            frame = self.bus.recv(timeout)
+            while frame is not None:
+                self._take(frame, out)
+                frame = self.bus.recv(0)
+        except can.CanError as exc:
+            raise TransportClosedError(f"CAN receive failed: {exc}") from exc
+        return out
+
+    def _take(self, frame: can.Message, out: list[Message]) -> None:
+        if frame.is_extended_id or frame.is_remote_frame or frame.is_error_frame:
+            self.foreign += 1
+            return
+        done = self.reassembler.feed(frame.arbitration_id, bytes(frame.data))
+        if done is None:
+            return
+        node, message = done
+        if node != self.node_id:
+            self.foreign += 1
+            return
+        out.append(message)
+
+    def _close_raw(self) -> None:
+        if self._own_bus:
+            self.bus.shutdown()
