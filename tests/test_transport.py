@@ -1,0 +1,185 @@
+"""Transports on real links: pyserial's loop:// and a pty pair, python-can's virtual bus (and
+SocketCAN vcan where the kernel has it); bus logging and replay; the DBC against cantools."""
+
+from __future__ import annotations
+
+import itertools
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+import cantools
+import pytest
+
+from protocol.can_mapping import to_frames
+from protocol.dbc import DEFAULT_DBC, dbc_text
+from protocol.errors import TransportClosedError, TransportError, TransportTimeoutError
+from protocol.messages import (
+    Ack,
+    AckFlags,
+    AnalyzerFlags,
+    AnalyzerReading,
+    Command,
+    CommandCode,
+    DeviceState,
+    FaultCode,
+    FaultReport,
+    Heartbeat,
+    Message,
+    Setpoint,
+    Telemetry,
+)
+from protocol.transport import CanTransport, SerialTransport, open_transport
+from protocol.transport.pty import PtyPort
+
+_channels = itertools.count()
+
+SAMPLES: list[Message] = [
+    Setpoint(7, 1234, (0.1, -0.2, 0.3), (1.0, -1.0, 0.5), (0.01, 0.02, -0.03)),
+    Ack(8, 40, 7, 25, AckFlags.GAP),
+    Heartbeat(99, DeviceState.STREAMING, 0),
+    Command(CommandCode.ENABLE),
+    FaultReport(1000, FaultCode.WATCHDOG, 1, 0),
+    Telemetry(5, 1.25, (1.0, 2.0, 3.0), (0.5, 0.0, -0.5), (0.1, 0.2, 0.3)),
+    AnalyzerReading(50, 0.75, 12.5, 3.0, AnalyzerFlags.OVER_RANGE),
+]
+
+
+@pytest.fixture
+def channel() -> str:
+    return f"test-{os.getpid()}-{next(_channels)}"
+
+
+@pytest.fixture
+def can_pair(channel: str) -> Iterator[tuple[CanTransport, CanTransport]]:
+    a, b = CanTransport.open(channel=channel), CanTransport.open(channel=channel)
+    yield a, b
+    a.close()
+    b.close()
+
+
+def exchange(a, b, sent: list[Message]) -> list[Message]:  # type: ignore[no-untyped-def]
+    for m in sent:
+        a.send(m)
+    got = []
+    for _ in sent:
+        got.append(b.recv_or_raise(1.0))
+    return got
+
+
+def test_can_virtual_bus(can_pair: tuple[CanTransport, CanTransport]) -> None:
+    a, b = can_pair
+    assert exchange(a, b, SAMPLES) == SAMPLES
+    assert b.recv(0.01) is None
+    with pytest.raises(TransportTimeoutError):
+        b.recv_or_raise(0.01)
+
+
+def test_can_ignores_other_nodes(channel: str) -> None:
+    with CanTransport.open(channel=channel, node_id=2) as other, CanTransport.open(channel=channel) as ours, \
+            CanTransport.open(channel=channel) as peer:  # fmt: skip
+        other.send(SAMPLES[1])
+        peer.send(SAMPLES[2])
+        assert ours.recv_or_raise(1.0) == SAMPLES[2]
+        assert ours.recv(0.01) is None and ours.foreign >= 1
+
+
+def test_serial_loop_url() -> None:
+    with SerialTransport.open(url="loop://") as link:
+        assert exchange(link, link, SAMPLES) == SAMPLES
+
+
+def test_serial_over_a_pty_pair() -> None:
+    port = PtyPort()
+    device = SerialTransport(port)
+    host = SerialTransport.open(url=port.slave_path)
+    try:
+        assert exchange(host, device, SAMPLES) == SAMPLES
+        assert exchange(device, host, SAMPLES) == SAMPLES
+    finally:
+        host.close()
+        device.close()
+
+
+def test_open_errors_are_typed() -> None:
+    with pytest.raises(TransportError, match="cannot open serial port"):
+        SerialTransport.open(url="/dev/does-not-exist")
+    with pytest.raises(TransportError, match="unknown transport"):
+        open_transport("carrier-pigeon")
+    with pytest.raises(TransportError, match="cannot open CAN bus"):
+        open_transport("can", interface="no-such-interface", channel="x")
+
+
+def test_closed_transport_raises(channel: str) -> None:
+    t = CanTransport.open(channel=channel)
+    t.close()
+    with pytest.raises(TransportClosedError):
+        t.send(SAMPLES[0])
+
+
+def _socketcan_available() -> bool:
+    try:
+        bus = can.Bus(interface="socketcan", channel="vcan0")
+    except Exception:
+        return False
+    bus.shutdown()
+    return True
+
+
+@pytest.mark.skipif(not _socketcan_available(), reason="no SocketCAN vcan0 on this kernel")
+def test_socketcan_vcan() -> None:
+    with CanTransport.open(interface="socketcan", channel="vcan0") as a, \
+            CanTransport.open(interface="socketcan", channel="vcan0") as b:  # fmt: skip
+        assert exchange(a, b, SAMPLES) == SAMPLES
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".blf", ".log"])
+def test_bus_traffic_logs_and_replays(can_pair: tuple[CanTransport, CanTransport], channel: str,
+                                      tmp_path: Path, suffix: str) -> None:  # fmt: skip
+    a, _ = can_pair
+    path = tmp_path / f"capture{suffix}"
+    tap = can.Bus(interface="virtual", channel=channel)
+    logger = can.Logger(str(path))
+    for m in SAMPLES:
+        a.send(m)
+    for _ in range(sum(len(to_frames(m, 1, a.seed)) for m in SAMPLES)):
+        frame = tap.recv(1.0)
+        assert frame is not None
+        logger(frame)
+    logger.stop()
+    tap.shutdown()
+    from protocol.can_mapping import CanReassembler
+
+    replayed = CanReassembler(a.seed)
+    got = [r[1] for f in can.LogReader(str(path)) if (r := replayed.feed(f.arbitration_id, bytes(f.data)))]
+    assert got == SAMPLES
+
+
+def test_committed_dbc_is_generated() -> None:
+    assert DEFAULT_DBC.read_text(encoding="utf-8") == dbc_text(1), (
+        "regenerate: python -m protocol.dbc --output …"
+    )
+
+
+def test_cantools_decodes_captured_frames_like_we_do(can_pair: tuple[CanTransport, CanTransport],
+                                                      channel: str) -> None:  # fmt: skip
+    a, _ = can_pair
+    db = cantools.database.load_file(str(DEFAULT_DBC))
+    tap = can.Bus(interface="virtual", channel=channel)
+    sp, ack, beat, fault = SAMPLES[0], SAMPLES[1], SAMPLES[2], SAMPLES[4]
+    for m in (sp, ack, beat, fault):
+        a.send(m)
+    captured = [tap.recv(1.0) for _ in range(4 + 3)]
+    tap.shutdown()
+    assert all(f is not None for f in captured)
+    decoded = [db.decode_message(f.arbitration_id, bytes(f.data), decode_choices=False) for f in captured]  # type: ignore[union-attr]
+    for j in range(3):
+        assert decoded[j]["position"] == pytest.approx(sp.position[j], abs=1e-12)
+        assert decoded[j]["velocity"] == pytest.approx(sp.velocity[j], abs=1e-12)
+        assert decoded[j]["torque"] == pytest.approx(sp.torque[j], abs=1e-12)
+    assert decoded[3]["seq"] == sp.seq and decoded[3]["target_tick"] == sp.target_tick
+    assert decoded[4] == {"next_seq": 8, "credit_limit": 40, "last_applied": 7, "free": 25, "flags": 1}
+    assert decoded[5] == {"tick": 99, "state": int(DeviceState.STREAMING), "faults": 0}
+    assert decoded[6] == {"tick": 1000, "code": int(FaultCode.WATCHDOG), "active": 1, "detail": 0}
+    assert [m.name for m in db.messages if m.frame_id == captured[0].arbitration_id] == ["SetpointJoint0"]  # type: ignore[union-attr]
