@@ -24,7 +24,7 @@ __all__ = [
     "HANDSHAKE_IDS", "MAX_JOINTS", "PROTOCOL_VERSION", "REGISTRY", "SCHEMA_FINGERPRINT",
     "Ack", "AckFlags", "AnalyzerFlags", "AnalyzerReading", "Command", "CommandCode", "CommandResult",
     "CommandStatus", "DeviceInfo", "DeviceState", "FaultCode", "FaultReport", "Heartbeat", "Hello",
-    "HostHeartbeat", "Layout", "Message", "Reject", "Setpoint", "Stop", "Telemetry", "decode", "register",
+    "HostHeartbeat", "Layout", "Message", "Reject", "Setpoint", "Telemetry", "decode", "register",
     "schema_text",
 ]  # fmt: skip
 
@@ -60,9 +60,10 @@ class DeviceState(enum.IntEnum):
 
 
 class CommandCode(enum.IntEnum):
-    ENABLE = 1
-    DISABLE = 2
-    CLEAR_FAULT = 3
+    ENABLE = 1  # DISABLED → HOLDING (refused while a fault is latched)
+    DISABLE = 2  # any → DISABLED; drops the FIFO
+    CLEAR_FAULT = 3  # FAULT → HOLDING; clears every latched fault
+    STOP = 4  # STREAMING → HOLDING: end the stream, drop the FIFO, decelerate and hold (no fault)
 
 
 class CommandStatus(enum.IntEnum):
@@ -201,10 +202,14 @@ class Hello(Message):
 
     ID: ClassVar[int] = 0x01
     DIRECTION: ClassVar[str] = "host→device"
-    # <B I   protocol_version, schema_fingerprint
-    HEADER: ClassVar[Layout] = Layout.of(("protocol_version", U8), ("schema_fingerprint", U32))
+    # <B I H   protocol_version, schema_fingerprint, session (chosen by the host; a repeated Hello of
+    #          the current session is answered again without resetting it)
+    HEADER: ClassVar[Layout] = Layout.of(
+        ("protocol_version", U8), ("schema_fingerprint", U32), ("session", U16)
+    )
     protocol_version: int
     schema_fingerprint: int
+    session: int
 
 
 @register
@@ -215,11 +220,12 @@ class DeviceInfo(Message):
 
     ID: ClassVar[int] = 0x02
     DIRECTION: ClassVar[str] = "device→host"
-    # <B I B H H B H H B H   version, fingerprint, node, FIFO depth, control rate, joints,
-    #                        watchdog timeout, host timeout, state, fault bits
+    # <B I H B H H B H H B H   version, fingerprint, session (echoed), node, FIFO depth, control rate,
+    #                          joints, watchdog timeout, host timeout, state, fault bits
     HEADER: ClassVar[Layout] = Layout.of(
         ("protocol_version", U8),
         ("schema_fingerprint", U32),
+        ("session", U16),
         ("node_id", U8),
         ("fifo_depth", U16),
         ("control_rate_hz", U16),
@@ -231,6 +237,7 @@ class DeviceInfo(Message):
     )
     protocol_version: int
     schema_fingerprint: int
+    session: int
     node_id: int
     fifo_depth: int
     control_rate_hz: int
@@ -244,13 +251,19 @@ class DeviceInfo(Message):
 @register
 @dataclass(frozen=True, slots=True)
 class Command(Message):
-    """Host → device: enable, disable or clear a latched fault. Answered by :class:`CommandResult`."""
+    """Host → device: enable, disable, clear a latched fault or stop. Answered by :class:`CommandResult`.
+
+    ``seq`` numbers commands mod 256 within a session: the device executes a command only if its
+    ``seq`` is newer than the last one it executed, and answers a repeat (a retry, or a duplicate
+    the link delivered late) with the stored result, so no command ever runs twice.
+    """
 
     ID: ClassVar[int] = 0x03
     DIRECTION: ClassVar[str] = "host→device"
-    # <B   command code
-    HEADER: ClassVar[Layout] = Layout.of(("code", CommandCode))
+    # <B B   command code, command seq
+    HEADER: ClassVar[Layout] = Layout.of(("code", CommandCode), ("seq", U8))
     code: CommandCode
+    seq: int
 
 
 @register
@@ -260,25 +273,14 @@ class CommandResult(Message):
 
     ID: ClassVar[int] = 0x04
     DIRECTION: ClassVar[str] = "device→host"
-    # <B B B   command code, status, device state
+    # <B B B B   command code, command seq, status, device state
     HEADER: ClassVar[Layout] = Layout.of(
-        ("code", CommandCode), ("status", CommandStatus), ("state", DeviceState)
+        ("code", CommandCode), ("seq", U8), ("status", CommandStatus), ("state", DeviceState)
     )
     code: CommandCode
+    seq: int
     status: CommandStatus
     state: DeviceState
-
-
-@register
-@dataclass(frozen=True, slots=True)
-class Stop(Message):
-    """Host → device: end the stream; the device drops its FIFO, decelerates and holds (no fault)."""
-
-    ID: ClassVar[int] = 0x05
-    DIRECTION: ClassVar[str] = "host→device"
-    # <I   tick of the request (host's estimate of the device tick; informative)
-    HEADER: ClassVar[Layout] = Layout.of(("tick", TICK))
-    tick: int
 
 
 @register

@@ -22,6 +22,7 @@ client's clock is a constructor parameter (``time.monotonic`` by default).
 
 from __future__ import annotations
 
+import secrets
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -47,7 +48,6 @@ from protocol.messages import (
     Message,
     Reject,
     Setpoint,
-    Stop,
 )
 from protocol.transport.base import Transport
 
@@ -108,6 +108,8 @@ class DeviceEndpoint:
         self._reset_stream()
         self._last_host_tick = 0
         self._next_heartbeat = 0
+        self.session: int | None = None
+        self._last_command: CommandResult | None = None
 
     def _reset_stream(self) -> None:
         self.fifo.clear()
@@ -181,31 +183,31 @@ class DeviceEndpoint:
         elif isinstance(message, Hello):
             self._on_hello(message)
         elif isinstance(message, Command):
-            self._on_command(message.code)
-        elif isinstance(message, Stop):
-            if self.state is DeviceState.STREAMING:
-                self.state = DeviceState.HOLDING
-                self.events.append(f"tick {self.tick}: stop: holding, {len(self.fifo)} setpoints dropped")
-            self.fifo.clear()
-            self._ack_due = True
-            self._next_heartbeat = self.tick  # confirm the state at once
+            last = self._last_command
+            if last is not None and ((message.seq - last.seq) & 0xFF) - 1 >= 0x7F:  # not newer
+                if message.seq == last.seq and message.code == last.code:
+                    self.transport.send(last)  # a retry: answer again, do not run again
+                return
+            self._last_command = CommandResult(message.code, message.seq, *self._on_command(message.code))
+            self.transport.send(self._last_command)
         # Messages only a device sends are ignored: they can only be echoes or foreign traffic.
 
     def _on_hello(self, hello: Hello) -> None:
         cfg = self.config
-        if (
-            hello.protocol_version == PROTOCOL_VERSION
-            and hello.schema_fingerprint == self.transport.fingerprint
-        ):
+        fingerprint = self.transport.fingerprint
+        compatible = hello.protocol_version == PROTOCOL_VERSION and hello.schema_fingerprint == fingerprint
+        if compatible and hello.session != self.session:  # a repeated Hello only gets its answer again
             if self.state is DeviceState.STREAMING:
                 self.state = DeviceState.HOLDING
             self._reset_stream()
-            self.events.append(f"tick {self.tick}: session opened")
-        else:
+            self.session = hello.session
+            self._last_command = None
+            self.events.append(f"tick {self.tick}: session {hello.session} opened")
+        elif not compatible:
             self.events.append(f"tick {self.tick}: hello refused: schema 0x{hello.schema_fingerprint:08x}")
         self.transport.send(
             DeviceInfo(
-                PROTOCOL_VERSION, self.transport.fingerprint, cfg.node_id, cfg.fifo_depth,
+                PROTOCOL_VERSION, self.transport.fingerprint, hello.session, cfg.node_id, cfg.fifo_depth,
                 cfg.control_rate_hz, cfg.joint_count, cfg.watchdog_ticks, cfg.host_timeout_ticks,
                 self.state, self.faults,
             )
@@ -214,7 +216,7 @@ class DeviceEndpoint:
             if self.faults & (1 << code):
                 self.transport.send(FaultReport(self.tick & 0xFFFFFFFF, code, 1, 0))
 
-    def _on_command(self, code: CommandCode) -> None:
+    def _on_command(self, code: CommandCode) -> tuple[CommandStatus, DeviceState]:
         status = CommandStatus.OK
         if code is CommandCode.ENABLE:
             if self.state is DeviceState.DISABLED:
@@ -234,7 +236,13 @@ class DeviceEndpoint:
                     self.transport.send(FaultReport(self.tick & 0xFFFFFFFF, c, 0, 0))
             if cleared:
                 self.events.append(f"tick {self.tick}: faults cleared")
-        self.transport.send(CommandResult(code, status, self.state))
+        elif code is CommandCode.STOP:
+            if self.state is DeviceState.STREAMING:
+                self.state = DeviceState.HOLDING
+                self.events.append(f"tick {self.tick}: stop: holding, {len(self.fifo)} setpoints dropped")
+            self.fifo.clear()
+            self._ack_due = True
+        return status, self.state
 
     def _on_setpoint(self, sp: Setpoint) -> None:
         self._ack_due = True
@@ -299,7 +307,8 @@ class DeviceEndpoint:
 
 class HostClient:
     """The host's side: handshake, commands, and setpoint streaming with flow control and
-    retransmission. Call :meth:`pump` often (or use :meth:`wait_until`); it raises
+    retransmission. Call :meth:`pump` often (or use :meth:`wait_until`); blocking calls call ``idle``
+    while they wait, if given (lockstep simulation advances the device there). :meth:`pump` raises
     :class:`DeviceFaultError` when the device reports a fault and :class:`TransportTimeoutError`
     when the device falls silent for ``device_timeout`` seconds."""
 
@@ -313,6 +322,7 @@ class HostClient:
         reply_timeout: float = 0.5,
         device_timeout: float = 2.0,
         retries: int = 4,
+        idle: Callable[[], None] | None = None,
     ) -> None:
         self.transport = transport
         self.clock = clock
@@ -321,6 +331,7 @@ class HostClient:
         self.reply_timeout = reply_timeout
         self.device_timeout = device_timeout
         self.retries = retries
+        self.idle = idle  # called while waiting; in lockstep it advances the simulated device
         self.info: DeviceInfo | None = None
         self.device_state: DeviceState | None = None
         self.device_faults = 0
@@ -330,6 +341,8 @@ class HostClient:
         self._replies: deque[Message] = deque()
         self._reset_stream()
         self._heartbeats = 0
+        self._command_seq = 0
+        self.session = secrets.randbits(16)
         now = clock()
         self._next_heartbeat = now
         self._last_rx = now
@@ -349,8 +362,9 @@ class HostClient:
 
     def connect(self) -> DeviceInfo:
         """Handshake; raises :class:`SchemaMismatchError` if the device speaks another schema."""
-        hello = Hello(PROTOCOL_VERSION, self.transport.fingerprint)
-        info = self._request(hello, lambda m: isinstance(m, DeviceInfo))
+        self.session = (self.session + 1) & 0xFFFF
+        hello = Hello(PROTOCOL_VERSION, self.transport.fingerprint, self.session)
+        info = self._request(hello, lambda m: isinstance(m, DeviceInfo) and m.session == self.session)
         assert isinstance(info, DeviceInfo)
         if info.protocol_version != PROTOCOL_VERSION or info.schema_fingerprint != self.transport.fingerprint:
             raise SchemaMismatchError(
@@ -362,11 +376,16 @@ class HostClient:
         self.device_state, self.device_faults = info.state, info.faults
         self._reset_stream()
         self._credit = info.fifo_depth
+        self._command_seq = 0
         return info
 
     def command(self, code: CommandCode) -> CommandResult:
         """Send a command and wait for its result (commands are idempotent, so retries are safe)."""
-        result = self._request(Command(code), lambda m: isinstance(m, CommandResult) and m.code == code)
+        self._command_seq = (self._command_seq + 1) & 0xFF
+        seq = self._command_seq
+        result = self._request(
+            Command(code, seq), lambda m: isinstance(m, CommandResult) and m.code == code and m.seq == seq
+        )
         assert isinstance(result, CommandResult)
         self.device_state = result.state
         if code is CommandCode.CLEAR_FAULT:
@@ -383,11 +402,12 @@ class HostClient:
     def clear_fault(self) -> CommandResult:
         return self.command(CommandCode.CLEAR_FAULT)
 
-    def stop(self) -> None:
+    def stop(self) -> CommandResult:
         """End the stream: the device drops what it has not applied, decelerates and holds."""
-        self._request(Stop(0), lambda m: isinstance(m, Heartbeat) and m.state is not DeviceState.STREAMING)
+        result = self.command(CommandCode.STOP)
         self._pending.clear()
         self.submitted = self._sent = self._sent_high = self.acked
+        return result
 
     def _request(self, message: Message, is_reply: Callable[[Message], bool]) -> Message:
         for stale in [r for r in self._replies if is_reply(r)]:
@@ -396,7 +416,7 @@ class HostClient:
             self.transport.send(message)
             deadline = self.clock() + self.reply_timeout
             while self.clock() < deadline:
-                self._receive(min(0.01, max(0.0, deadline - self.clock())), check_faults=False)
+                self._receive(self._wait(deadline), check_faults=False)
                 for reply in list(self._replies):
                     if is_reply(reply):
                         self._replies.remove(reply)
@@ -445,7 +465,14 @@ class HostClient:
         while not done():
             if self.clock() > deadline:
                 raise TransportTimeoutError(f"timed out after {timeout:g} s")
-            self.pump(0.001)
+            self.pump(self._wait(deadline))
+
+    def _wait(self, deadline: float) -> float:
+        """How long one receive may block: not at all when an idle hook drives the device."""
+        if self.idle is not None:
+            self.idle()
+            return 0.0
+        return min(0.001, max(0.0, deadline - self.clock()))
 
     def _rewind(self, now: float) -> None:
         if self._sent > self.acked:

@@ -119,7 +119,7 @@ def test_schema_mismatch_fails_crc_but_handshake_passes() -> None:
     ours = Deframer(SEED)
     assert ours.feed(encode_frame(0x10, 1, b"\x00" * 6, other)) == []
     assert isinstance(ours.last_error, FramingError) and "CRC" in str(ours.last_error)
-    hello = Hello(1, 0xDEADBEEF)
+    hello = Hello(1, 0xDEADBEEF, 7)
     assert ours.feed(encode_frame(hello.ID, 1, hello.encode(), other)) == [Frame(hello.ID, 1, hello.encode())]
 
 

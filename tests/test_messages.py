@@ -140,8 +140,8 @@ def test_setpoint_layout_and_resolution() -> None:
 @pytest.mark.parametrize(
     ("msg_id", "payload", "error", "match"),
     [
-        (0x03, b"\x09", DecodeError, "not a CommandCode"),
-        (0x03, b"\x01\x00", DecodeError, "payload of 2 bytes"),
+        (0x03, b"\x09\x01", DecodeError, "not a CommandCode"),
+        (0x03, b"\x01\x00\x00", DecodeError, "payload of 3 bytes"),
         (0x11, struct.pack("<HHHBB", 1, 2, 3, 4, 0x80), DecodeError, "reserved bits"),
         (0x10, struct.pack("<HIihh", 1, 2, -(2**31), 0, 0), DecodeError, "no-value"),
         (0x10, struct.pack("<HI", 1, 2), DecodeError, "n = 1..4"),
@@ -165,7 +165,7 @@ def test_encode_rejects_invalid_fields() -> None:
     with pytest.raises(EncodeError, match="per-joint"):
         Setpoint(1, 0, (0.0,) * 5, (0.0,) * 5, (0.0,) * 5).encode()
     with pytest.raises(EncodeError, match="not a CommandCode"):
-        Command(9).encode()  # type: ignore[arg-type]
+        Command(9, 0).encode()  # type: ignore[arg-type]
     with pytest.raises(EncodeError, match="AckFlags"):
         Ack(1, 2, 3, 4, 64).encode()  # type: ignore[arg-type]
     with pytest.raises(EncodeError):

@@ -39,7 +39,7 @@ SAMPLES: list[Message] = [
     Setpoint(7, 1234, (0.1, -0.2, 0.3), (1.0, -1.0, 0.5), (0.01, 0.02, -0.03)),
     Ack(8, 40, 7, 25, AckFlags.GAP),
     Heartbeat(99, DeviceState.STREAMING, 0),
-    Command(CommandCode.ENABLE),
+    Command(CommandCode.ENABLE, 1),
     FaultReport(1000, FaultCode.WATCHDOG, 1, 0),
     Telemetry(5, 1.25, (1.0, 2.0, 3.0), (0.5, 0.0, -0.5), (0.1, 0.2, 0.3)),
     AnalyzerReading(50, 0.75, 12.5, 3.0, AnalyzerFlags.OVER_RANGE),
