@@ -1,0 +1,187 @@
+"""The session under a hostile link, as a hypothesis state machine.
+
+Host client and device endpoint run in lockstep over a python-can ``virtual`` bus — and, in the
+second machine, over the serial framing on a pty pair — through fault injectors that drop,
+duplicate, reorder, delay and corrupt in both directions. Whatever the schedule:
+
+- every setpoint the device applies was submitted, and they are applied exactly once, in order;
+- the device FIFO never holds more than its depth;
+- the watchdog fires no earlier than its deadline and within one tick after it;
+- at the end, either everything submitted has been applied, or the session ended in a fault
+  that the host was told about.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+from typing import Any
+
+import can
+import serial
+from hypothesis import HealthCheck, settings
+from hypothesis import strategies as st
+from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
+from session_harness import Lockstep
+
+from protocol.errors import DeviceFaultError
+from protocol.messages import DeviceState, FaultCode
+from protocol.session import DeviceConfig
+from protocol.transport import CanTransport, SerialTransport
+from protocol.transport.faults import FaultPlan, FaultyBus, FaultyPort
+from protocol.transport.pty import PtyPort
+
+_channels = itertools.count()
+
+plans = st.builds(
+    FaultPlan,
+    drop=st.sampled_from([0.0, 0.05, 0.2]),
+    duplicate=st.sampled_from([0.0, 0.05, 0.2]),
+    reorder=st.sampled_from([0.0, 0.05, 0.2]),
+    delay=st.sampled_from([0.0, 0.02, 0.1]),
+    corrupt=st.sampled_from([0.0, 0.05, 0.2]),
+    max_hold=st.integers(1, 4),
+)
+
+CONFIG = DeviceConfig(fifo_depth=8, watchdog_ticks=150, host_timeout_ticks=60_000, heartbeat_ticks=25)
+
+
+class SessionMachine(RuleBasedStateMachine):
+    """The machine; subclasses choose the link."""
+
+    def make_links(self, plan: FaultPlan, seed: int) -> tuple[Any, Any, list[Any]]:
+        raise NotImplementedError
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.rig: Lockstep | None = None
+        self.submitted: list[tuple[int, float]] = []  # (target tick, position of joint 0)
+        self.faulted = False
+        self.watchdog_checked = False
+        self.last_target = 0
+
+    @initialize(plan=plans, seed=st.integers(0, 2**32 - 1))
+    def open_session(self, plan: FaultPlan, seed: int) -> None:
+        host_link, device_link, self.injectors = self.make_links(plan, seed)
+        self.rig = Lockstep(host_link, device_link, CONFIG)
+        self.rig.host.connect()
+        self.rig.host.enable()
+
+    @property
+    def r(self) -> Lockstep:
+        assert self.rig is not None
+        return self.rig
+
+    @precondition(lambda self: not self.faulted)
+    @rule(count=st.integers(1, 12), spacing=st.integers(0, 3))
+    def submit(self, count: int, spacing: int) -> None:
+        start = max(self.r.now + 2, self.last_target + 1)
+        for k in range(count):
+            target = start + k * spacing
+            position = 0.001 * len(self.submitted)
+            self.r.host.submit(target, (position, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3)
+            self.submitted.append((target, position))
+            self.last_target = max(self.last_target, target)
+
+    @rule(ticks=st.integers(1, 40))
+    def run(self, ticks: int) -> None:
+        for _ in range(ticks):
+            self.step()
+
+    @rule(ticks=st.integers(100, 300))
+    def pause(self, ticks: int) -> None:
+        """A long run without new setpoints: the stream may stop long enough for the watchdog."""
+        self.run(ticks)
+
+    @rule()
+    def release_delayed(self) -> None:
+        for injector in self.injectors:
+            injector.release()
+
+    def step(self) -> None:
+        rig = self.r
+        before = rig.device.state
+        deadline = max(rig.device._last_rx_tick, rig.device._last_target_tick) + CONFIG.watchdog_ticks
+        tick = rig.now
+        rig.tick()
+        if before is DeviceState.STREAMING and rig.device.faults & (1 << FaultCode.WATCHDOG):
+            assert deadline <= tick <= deadline + 1, f"watchdog fired at {tick}, deadline {deadline}"
+            self.watchdog_checked = True
+        if rig.device.faults:
+            self.faulted = True
+        try:
+            rig.host.pump()
+        except DeviceFaultError:
+            self.faulted = True
+
+    @invariant()
+    def applied_exactly_once_in_order(self) -> None:
+        if self.rig is None:
+            return
+        applied = self.r.applied
+        assert [sp.seq for sp in applied] == [k & 0xFFFF for k in range(len(applied))]
+        for k, sp in enumerate(applied):
+            assert sp.target_tick == self.submitted[k][0]
+            assert abs(sp.position[0] - self.submitted[k][1]) < 1e-9
+
+    @invariant()
+    def fifo_never_overflows(self) -> None:
+        if self.rig is not None:
+            assert len(self.r.device.fifo) <= CONFIG.fifo_depth
+
+    def teardown(self) -> None:
+        if self.rig is None:
+            return
+        try:
+            for _ in range(20_000):
+                if self.faulted or len(self.r.applied) == len(self.submitted):
+                    break
+                if self.r.now % 50 == 0:
+                    self.release_delayed()
+                self.step()
+            if self.faulted:
+                # the session ended in a fault: the host must be told (the link may need a while)
+                for _ in range(5_000):
+                    if self.r.host.fault is not None or self.r.host.device_state is DeviceState.FAULT:
+                        break
+                    if self.r.now % 50 == 0:
+                        self.release_delayed()
+                    self.step()
+                assert self.r.host.fault is not None or self.r.host.device_state is DeviceState.FAULT
+            else:
+                assert len(self.r.applied) == len(self.submitted), "everything submitted was applied"
+            self.applied_exactly_once_in_order()
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        self.r.host_link.close()
+        self.r.device_link.close()
+
+
+class CanSessionMachine(SessionMachine):
+    def make_links(self, plan: FaultPlan, seed: int) -> tuple[Any, Any, list[Any]]:
+        channel = f"stateful-{os.getpid()}-{next(_channels)}"
+        host_bus = FaultyBus(can.Bus(interface="virtual", channel=channel), plan, seed)
+        device_bus = FaultyBus(can.Bus(interface="virtual", channel=channel), plan, seed + 1)
+        return CanTransport(host_bus), CanTransport(device_bus), [host_bus, device_bus]
+
+
+class SerialSessionMachine(SessionMachine):
+    def make_links(self, plan: FaultPlan, seed: int) -> tuple[Any, Any, list[Any]]:
+        pty = PtyPort()
+        host_port = FaultyPort(serial.serial_for_url(pty.slave_path, timeout=0), plan, seed)
+        device_port = FaultyPort(pty, plan, seed + 1)
+        return SerialTransport(host_port), SerialTransport(device_port), [host_port, device_port]
+
+
+stateful = settings(
+    max_examples=60,
+    stateful_step_count=30,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+
+TestCanSession = stateful(CanSessionMachine).TestCase
+TestSerialSession = stateful(SerialSessionMachine).TestCase
