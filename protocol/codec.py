@@ -31,6 +31,11 @@ def wire_kind(kind: Kind) -> FieldKind:
     return Int("B")
 
 
+def _full_range(kind: Fixed) -> tuple[int, int]:
+    lo, hi = _LIMITS[kind.code]
+    return (lo + 1, hi) if kind.signed else (lo, hi - 1)
+
+
 def _is_enum(kind: Kind) -> bool:
     return isinstance(kind, type) and issubclass(kind, enum.IntEnum)
 
@@ -178,6 +183,10 @@ def build_codec(
 
 def _decode_expr(env: dict[str, Any], owner: str, name: str, kind: Kind, raw: str, out: list[str]) -> str:
     label = f"{owner}.{name}"
+    if isinstance(kind, Fixed) and kind.raw_range != _full_range(kind):
+        lo, hi = kind.raw_range
+        out.append(f"        if not ({lo} <= {raw} <= {hi} or {raw} == {kind.sentinel}):")
+        out.append(f"            raise DecodeError(f'{label}: raw value {{{raw}}} outside [{lo}, {hi}]')")
     if isinstance(kind, Fixed):
         if kind.nullable:
             return f"(_nan if {raw} == {kind.sentinel} else {raw} / {kind.factor!r})"

@@ -16,6 +16,7 @@ from protocol.errors import DecodeError, EncodeError
 
 __all__ = ["FieldKind", "Fixed", "Int"]
 
+_EXACT = 2**50
 _LIMITS = {
     "b": (-(2**7), 2**7 - 1), "B": (0, 2**8 - 1),
     "h": (-(2**15), 2**15 - 1), "H": (0, 2**16 - 1),
@@ -82,9 +83,12 @@ class Fixed:
 
     @property
     def raw_range(self) -> tuple[int, int]:
-        """The raw values a finite number encodes to."""
+        """The raw values a finite number encodes to. 64-bit fields stop at ±2⁵⁰: ``raw / factor``
+        and back is exact only while the rounding error of a double (≈ raw × 2⁻⁵²) stays below half
+        a count, so that every raw value decodes and encodes back to itself."""
         lo, hi = _LIMITS[self.code]
-        return (lo + 1, hi) if self.signed else (lo, hi - 1)
+        lo, hi = (lo + 1, hi) if self.signed else (lo, hi - 1)
+        return max(lo, -_EXACT), min(hi, _EXACT)
 
     @property
     def value_range(self) -> tuple[float, float]:
@@ -108,6 +112,9 @@ class Fixed:
             if self.nullable:
                 return math.nan
             raise DecodeError(f"{name}: the reserved 'no value' code is not allowed here")
+        lo, hi = self.raw_range
+        if not lo <= raw <= hi:
+            raise DecodeError(f"{name}: raw value {raw} outside [{lo}, {hi}]")
         return raw / self.factor
 
 

@@ -213,3 +213,15 @@ def test_fingerprint_is_derived_from_the_layouts() -> None:
     assert "10 Setpoint joint position i 1e-06 rad" in text
     assert AckFlags.GAP in AckFlags(3)
     assert CommandCode.ENABLE.value == 1
+
+
+def test_64_bit_fields_stay_exact() -> None:
+    from protocol.messages import ENERGY, AnalyzerReading
+
+    assert ENERGY.raw_range == (-(2**50), 2**50)
+    assert ENERGY.encode(1e300) == 2**50
+    wire = struct.pack("<IiqIB", 0, 0, 2**50 + 1, 0, 0)
+    with pytest.raises(DecodeError, match="outside"):
+        AnalyzerReading.decode(wire)
+    edge = AnalyzerReading.decode(struct.pack("<IiqIB", 0, 0, 2**50, 0, 0))
+    assert edge.encode() == struct.pack("<IiqIB", 0, 0, 2**50, 0, 0)
