@@ -21,10 +21,34 @@ from protocol.errors import UnknownMessageError
 from protocol.fixed import FieldKind, Fixed, Int
 
 __all__ = [
-    "HANDSHAKE_IDS", "MAX_JOINTS", "PROTOCOL_VERSION", "REGISTRY", "SCHEMA_FINGERPRINT",
-    "Ack", "AckFlags", "AnalyzerFlags", "AnalyzerReading", "Command", "CommandCode", "CommandResult",
-    "CommandStatus", "DeviceInfo", "DeviceState", "FaultCode", "FaultReport", "Heartbeat", "Hello",
-    "HostHeartbeat", "Layout", "Message", "Reject", "Setpoint", "Telemetry", "decode", "register",
+    "HANDSHAKE_IDS",
+    "MAX_JOINTS",
+    "PROTOCOL_VERSION",
+    "REGISTRY",
+    "SCHEMA_FINGERPRINT",
+    "STATE_TEXT",
+    "Ack",
+    "AckFlags",
+    "AnalyzerFlags",
+    "AnalyzerReading",
+    "Command",
+    "CommandCode",
+    "CommandResult",
+    "CommandStatus",
+    "DeviceInfo",
+    "DeviceState",
+    "FaultCode",
+    "FaultReport",
+    "Heartbeat",
+    "Hello",
+    "HostHeartbeat",
+    "Layout",
+    "Message",
+    "Reject",
+    "Setpoint",
+    "Telemetry",
+    "decode",
+    "register",
     "schema_text",
 ]  # fmt: skip
 
@@ -57,6 +81,14 @@ class DeviceState(enum.IntEnum):
     HOLDING = 1  # enabled: decelerates to and holds its last position against gravity
     STREAMING = 2  # applying setpoints from the FIFO
     FAULT = 3  # a fault is latched: decelerated and holding, setpoints refused until ClearFault
+
+
+STATE_TEXT: dict[DeviceState, str] = {
+    DeviceState.DISABLED: "outputs off; the arm is not held",
+    DeviceState.HOLDING: "enabled: decelerates to and holds its last position, gravity compensated",
+    DeviceState.STREAMING: "applying setpoints from the FIFO at their target ticks",
+    DeviceState.FAULT: "a fault is latched: decelerated and holding; setpoints refused until CLEAR_FAULT",
+}
 
 
 class CommandCode(enum.IntEnum):

@@ -1,0 +1,217 @@
+"""The tables and worked examples of docs/PROTOCOL.md, generated from the definitions.
+
+The document's prose is written by hand; every table of layouts, identifiers, scales and codes, and
+every example frame, sits between ``<!-- BEGIN GENERATED: name -->`` and ``<!-- END GENERATED -->``
+markers and is produced here. ``python -m protocol.docgen`` rewrites those sections in place;
+``--check`` exits non-zero if the document is stale (the tests run the same comparison).
+"""
+
+from __future__ import annotations
+
+import argparse
+import enum
+import re
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from protocol.can_mapping import JOINT_FRAME_BASE, LATCH_FORMAT, can_id, frame_kind, to_frames
+from protocol.codec import wire_kind
+from protocol.crc import crc16_seed
+from protocol.fixed import Fixed
+from protocol.framing import encode_frame
+from protocol.messages import (
+    FAULT_TEXT,
+    MAX_JOINTS,
+    PROTOCOL_VERSION,
+    SCHEMA_FINGERPRINT,
+    STATE_TEXT,
+    Ack,
+    AckFlags,
+    Command,
+    CommandCode,
+    DeviceState,
+    FaultCode,
+    Heartbeat,
+    Layout,
+    Message,
+    Setpoint,
+    Telemetry,
+    message_classes,
+)
+
+__all__ = ["DOCUMENT", "SECTIONS", "render", "update"]
+
+DOCUMENT = Path(__file__).resolve().parent.parent / "docs" / "PROTOCOL.md"
+_TYPE = {"b": "i8", "B": "u8", "h": "i16", "H": "u16", "i": "i32", "I": "u32", "q": "i64", "Q": "u64"}
+
+
+def _field_rows(layout: Layout, start: int) -> list[str]:
+    rows, offset = [], start
+    for name, kind in layout.items:
+        wire = wire_kind(kind)
+        size = int(_TYPE[wire.code][1:]) // 8
+        if isinstance(kind, Fixed):
+            lo, hi = kind.value_range
+            meaning = f"{kind.scale:g} {kind.unit} per count, {lo:g} … {hi:g}" + (
+                "; no-value code = NaN" if kind.nullable else "; no-value code refused"
+            )
+        elif isinstance(kind, type) and issubclass(kind, enum.IntFlag):
+            meaning = "bits: " + ", ".join(f"{int(m)} = {m.name}" for m in kind if m.value)
+        elif isinstance(kind, type) and issubclass(kind, enum.IntEnum):
+            meaning = ", ".join(f"{int(m)} = {m.name}" for m in kind)
+        else:
+            meaning = wire.unit if hasattr(wire, "unit") and wire.unit else "integer"
+        rows.append(f"| {offset} | `{name}` | {_TYPE[wire.code]} | {meaning} |")
+        offset += size
+    return rows
+
+
+def _prose(docstring: str) -> str:
+    """A docstring paragraph as Markdown: one line, reST roles and literals turned into code."""
+    text = " ".join(docstring.split())
+    text = re.sub(r":\w+:`~?([\w.]+)`", lambda m: m.group(1).rsplit(".", 1)[-1], text)
+    return re.sub(r"``([^`]+)``", r"`\1`", text)
+
+
+def messages_table() -> str:
+    lines = [
+        "| id | message | direction | serial payload (bytes) | CAN |",
+        "|---|---|---|---|---|",
+    ]
+    for cls in message_classes():
+        size = f"{cls.HEADER.size}" + (
+            f" + {cls.JOINTS.size} × joints (1..{MAX_JOINTS})" if cls.JOINTS else ""
+        )
+        kind = frame_kind(cls.ID)
+        can = {
+            "single": f"single frame, id `0x{cls.ID:02x} << 5 \\| node`",
+            "setpoint": f"joint frames `0x{JOINT_FRAME_BASE:02x}+j` and latch `0x{cls.ID:02x}`",
+            "segmented": f"segmented, id `0x{cls.ID:02x} << 5 \\| node`",
+        }[kind]
+        lines.append(f"| `0x{cls.ID:02x}` | {cls.__name__} | {cls.DIRECTION} | {size} | {can} |")
+    return "\n".join(lines)
+
+
+def layouts() -> str:
+    out = []
+    for cls in message_classes():
+        doc = _prose((cls.__doc__ or "").strip().split("\n\n")[0])
+        out += [f"#### `0x{cls.ID:02x}` {cls.__name__}", "", doc, "", "| offset | field | type | meaning |",
+                "|---|---|---|---|"]  # fmt: skip
+        out += _field_rows(cls.HEADER, 0)
+        if cls.JOINTS is not None:
+            out.append(f"| {cls.HEADER.size} + {cls.JOINTS.size}·j | *per joint j:* | | |")
+            out += [r.replace("| ", "| +", 1) for r in _field_rows(cls.JOINTS, 0)]
+        out.append("")
+    return "\n".join(out).rstrip()
+
+
+def enum_table(kind: type[enum.IntEnum], text: Callable[[enum.IntEnum], str] | None = None) -> str:
+    lines = ["| code | name | meaning |", "|---|---|---|"]
+    for member in kind:
+        meaning = text(member) if text else (member.__doc__ if member.__doc__ != kind.__doc__ else "")
+        lines.append(f"| {int(member)} | `{member.name}` | {meaning or ''} |")
+    return "\n".join(lines)
+
+
+def fault_table() -> str:
+    return enum_table(FaultCode, lambda m: FAULT_TEXT[FaultCode(m)])
+
+
+def can_table() -> str:
+    lines = [
+        "| frame type | id (node 1) | dlc | bytes |",
+        "|---|---|---|---|",
+        f"| setpoint record of joint j (0..{MAX_JOINTS - 1}) "
+        f"| `0x{can_id(JOINT_FRAME_BASE, 1):03x}` + 0x20·j | 8 "
+        "| position i32, velocity i16, torque i16 (the Setpoint joint record) |",
+        f"| setpoint latch | `0x{can_id(Setpoint.ID, 1):03x}` | {LATCH_FORMAT.size} | "
+        "seq u16, target_tick u32, crc u16 |",
+    ]
+    for cls in message_classes():
+        kind = frame_kind(cls.ID)
+        if kind == "setpoint":
+            continue
+        dlc = f"{cls.HEADER.size}" if kind == "single" else "2..8 per segment"
+        lines.append(f"| {cls.__name__} ({kind}) | `0x{can_id(cls.ID, 1):03x}` | {dlc} | see its layout |")
+    return "\n".join(lines)
+
+
+EXAMPLES: list[tuple[str, Message]] = [
+    ("Setpoint, 3 joints", Setpoint(7, 1234, (0.1, 0.2, 0.3), (1.0, -1.0, 0.5), (0.01, 0.02, -0.03))),
+    ("Ack", Ack(8, 40, 7, 25, AckFlags.NONE)),
+    ("Command ENABLE", Command(CommandCode.ENABLE, 1)),
+    ("Heartbeat", Heartbeat(1000, DeviceState.STREAMING, 0)),
+    ("Telemetry, 3 joints", Telemetry(2000, 0.25, (0.5, 0.25, -0.5), (1.0, 0.0, -1.0), (0.1, 0.05, 0.0))),
+]
+
+
+def examples() -> str:
+    seed = crc16_seed(SCHEMA_FINGERPRINT)
+    out = [f"Schema fingerprint `0x{SCHEMA_FINGERPRINT:08x}`, CRC seed `0x{seed:04x}`, node id 1.", ""]
+    for title, message in EXAMPLES:
+        out.append(f"**{title}** — `{message!r}`")
+        out.append("")
+        out.append("```")
+        out.append(f"payload      {message.encode().hex(' ')}")
+        out.append(f"serial frame {encode_frame(message.ID, 1, message.encode(), seed).hex(' ')}")
+        for arb, data in to_frames(message, 1, seed, tag=1):
+            out.append(f"CAN  0x{arb:03x}    {data.hex(' ')}")
+        out.append("```")
+        out.append("")
+    return "\n".join(out).rstrip()
+
+
+def version() -> str:
+    return f"Protocol version **{PROTOCOL_VERSION}**, schema fingerprint **`0x{SCHEMA_FINGERPRINT:08x}`**."
+
+
+SECTIONS: dict[str, Callable[[], str]] = {
+    "version": version,
+    "messages": messages_table,
+    "layouts": layouts,
+    "can": can_table,
+    "states": lambda: enum_table(DeviceState, lambda m: STATE_TEXT[DeviceState(m)]),
+    "faults": fault_table,
+    "examples": examples,
+}
+
+_BLOCK = re.compile(r"(<!-- BEGIN GENERATED: (\w+) -->\n)(.*?)(<!-- END GENERATED -->)", re.S)
+
+
+def render(text: str) -> str:
+    """``text`` with every generated section replaced by its current content."""
+
+    def fill(match: re.Match[str]) -> str:
+        name = match.group(2)
+        if name not in SECTIONS:
+            raise ValueError(f"unknown generated section {name!r}")
+        return f"{match.group(1)}{SECTIONS[name]()}\n{match.group(4)}"
+
+    return _BLOCK.sub(fill, text)
+
+
+def update(path: Path = DOCUMENT, check: bool = False) -> bool:
+    """Rewrite (or, with ``check``, only compare) the document; returns True if it was current."""
+    text = path.read_text(encoding="utf-8")
+    fresh = render(text)
+    if fresh != text and not check:
+        path.write_text(fresh, encoding="utf-8")
+    return fresh == text
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m protocol.docgen", description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="only check; exit 1 if the document is stale")
+    parser.add_argument("path", nargs="?", type=Path, default=DOCUMENT)
+    args = parser.parse_args(argv)
+    current = update(args.path, check=args.check)
+    if args.check and not current:
+        print(f"error: {args.path} is stale; run python -m protocol.docgen", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
