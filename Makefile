@@ -29,6 +29,7 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_planner.py
+	$(BIN)/python bench/bench_protocol.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info host/planning/*.so
