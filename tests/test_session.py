@@ -174,3 +174,21 @@ def test_setpoints_while_disabled_are_refused(rig: Lockstep) -> None:
     with pytest.raises(DeviceFaultError, match="not enabled"):
         rig.run(10)
     assert rig.applied == []
+
+
+@pytest.mark.skipif(
+    not __import__("test_transport")._socketcan_available(), reason="no SocketCAN vcan0 on this kernel"
+)
+def test_stream_over_socketcan_vcan() -> None:
+    host, device = (CanTransport.open(interface="socketcan", channel="vcan0") for _ in range(2))
+    rig = Lockstep(host, device, DeviceConfig(watchdog_ticks=1000))
+    try:
+        connect(rig)
+        for k in range(200):
+            rig.host.submit(rig.now + 2 + k, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3)
+        while len(rig.applied) < 200:
+            rig.run(1)
+        assert [sp.seq for sp in rig.applied] == list(range(200))
+    finally:
+        host.close()
+        device.close()

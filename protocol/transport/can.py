@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 from typing import Any
 
 import can
@@ -11,7 +12,29 @@ from protocol.errors import TransportClosedError, TransportError
 from protocol.messages import Message
 from protocol.transport.base import Transport
 
-__all__ = ["CanTransport"]
+__all__ = ["CanTransport", "add_arguments", "from_arguments"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """python-can's usual bus arguments: ``--interface``, ``--channel``, ``--bitrate``, ``--node``."""
+    group = parser.add_argument_group("CAN bus (python-can)")
+    group.add_argument(
+        "--interface",
+        default="virtual",
+        help="python-can interface: virtual, socketcan, slcan, pcan, … (default: virtual)",
+    )
+    group.add_argument(
+        "--channel", default="armsim", help="bus channel, e.g. vcan0 or /dev/ttyACM0 (default: armsim)"
+    )
+    group.add_argument("--bitrate", type=int, default=1_000_000, help="bit rate in bit/s (default: 1000000)")
+    group.add_argument("--node", type=int, default=1, help="device node id 0..31 (default: 1)")
+
+
+def from_arguments(args: argparse.Namespace) -> CanTransport:
+    """Open the transport the :func:`add_arguments` options describe."""
+    return CanTransport.open(
+        interface=args.interface, channel=args.channel, bitrate=args.bitrate, node_id=args.node
+    )
 
 
 class CanTransport(Transport):

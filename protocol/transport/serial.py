@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 from typing import Any, Protocol
 
 import serial
@@ -11,7 +12,20 @@ from protocol.framing import Deframer, encode_frame
 from protocol.messages import Message, decode
 from protocol.transport.base import Transport
 
-__all__ = ["SerialTransport"]
+__all__ = ["SerialTransport", "add_arguments", "from_arguments"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Serial options: ``--port`` (a pyserial URL or device path), ``--baudrate``, ``--node``."""
+    group = parser.add_argument_group("serial line (pyserial)")
+    group.add_argument("--port", required=True, help="device path, pty or pyserial URL (loop://, spy://…)")
+    group.add_argument("--baudrate", type=int, default=1_000_000, help="baud rate (default: 1000000)")
+    group.add_argument("--node", type=int, default=1, help="device node id 0..31 (default: 1)")
+
+
+def from_arguments(args: argparse.Namespace) -> SerialTransport:
+    """Open the transport the :func:`add_arguments` options describe."""
+    return SerialTransport.open(url=args.port, baudrate=args.baudrate, node_id=args.node)
 
 
 class Port(Protocol):
