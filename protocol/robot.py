@@ -8,6 +8,7 @@ value (a negative mass, NaN) raises :class:`~protocol.errors.RobotDescriptionErr
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass
@@ -17,7 +18,7 @@ from typing import Any
 
 from protocol.errors import RobotDescriptionError
 
-__all__ = ["DEFAULT_ROBOT_FILE", "GridSpec", "JointLimits", "Robot", "load_robot", "parse_robot"]
+__all__ = ["DEFAULT_ROBOT_FILE", "Actuator", "GridSpec", "JointLimits", "Robot", "load_robot", "parse_robot"]
 
 DEFAULT_ROBOT_FILE = "paper_arm.toml"
 
@@ -44,8 +45,54 @@ class GridSpec:
 
 
 @dataclass(frozen=True, slots=True)
+class Actuator:
+    """A joint actuator: DC motor, gearbox, H-bridge and its sensors.
+
+    Electrical constants at the motor: resistance (Ω), inductance (H), torque constant kt (N·m/A),
+    back-EMF constant ke (V·s/rad), rotor inertia (kg·m²). The gearbox multiplies torque by
+    ``gear_ratio`` × ``efficiency``; friction (viscous N·m·s/rad, Coulomb N·m) acts at the joint. The
+    H-bridge's duty is limited to ``max_duty`` of ``supply_v``; ``quiescent_a`` is what the board
+    draws from the supply besides the motor. Sensors: an encoder of ``encoder_counts_per_rev``
+    counts per revolution of the motor or the output (``encoder_side``), and a current ADC.
+    """
+
+    name: str
+    source: str
+    supply_v: float
+    resistance_ohm: float
+    inductance_h: float
+    torque_constant_nm_per_a: float
+    back_emf_v_s_per_rad: float
+    gear_ratio: float
+    efficiency: float
+    rotor_inertia_kg_m2: float
+    viscous_nm_s_per_rad: float
+    coulomb_nm: float
+    max_duty: float
+    current_limit_a: float
+    quiescent_a: float
+    encoder_counts_per_rev: int
+    encoder_side: str
+    current_adc_bits: int
+    current_adc_range_a: float
+
+    @property
+    def reflected_inertia(self) -> float:
+        """Rotor inertia seen at the joint, J·N² (kg·m²)."""
+        return self.rotor_inertia_kg_m2 * self.gear_ratio**2
+
+    @property
+    def counts_per_joint_rev(self) -> int:
+        """Encoder counts per revolution of the joint."""
+        if self.encoder_side == "motor":
+            return round(self.encoder_counts_per_rev * self.gear_ratio)
+        return self.encoder_counts_per_rev
+
+
+@dataclass(frozen=True, slots=True)
 class Robot:
-    """The point-mass arm: masses in kg, lengths in m, gravity in m/s²."""
+    """The point-mass arm: masses in kg, lengths in m, gravity in m/s²; ``actuator`` drives every
+    joint, chosen by name from ``actuators`` (the presets of the file)."""
 
     name: str
     source: str
@@ -56,6 +103,16 @@ class Robot:
     g: float
     limits: JointLimits
     grid: GridSpec
+    actuator: Actuator
+    actuators: tuple[Actuator, ...]
+
+    def preset(self, name: str) -> Actuator:
+        """An actuator preset by name; raises :class:`RobotDescriptionError` listing the known ones."""
+        for actuator in self.actuators:
+            if actuator.name == name:
+                return actuator
+        known = ", ".join(a.name for a in self.actuators)
+        raise RobotDescriptionError(f"unknown preset {name!r}; the file defines: {known}", "actuator.preset")
 
 
 def load_robot(path: str | Path | None = None) -> Robot:
@@ -87,6 +144,11 @@ def parse_robot(data: dict[str, Any]) -> Robot:
     robot = doc.table("robot")
     mass, length, env = doc.table("mass"), doc.table("length"), doc.table("environment")
     limits_t, grid_t = doc.table("limits"), doc.table("grid")
+    actuator_t, presets_t = doc.table("actuator"), doc.table("actuators")
+    presets = tuple(_actuator(presets_t.table(name), name) for name in presets_t.names())
+    if not presets:
+        raise RobotDescriptionError("defines no actuator preset", "actuators")
+    chosen = actuator_t.string("preset")
 
     limits = JointLimits(
         theta0_deg=limits_t.range("theta0_deg"),
@@ -118,10 +180,39 @@ def parse_robot(data: dict[str, Any]) -> Robot:
         g=env.positive("g"),
         limits=limits,
         grid=grid,
+        actuator=presets[0],
+        actuators=presets,
     )
-    for table in (doc, robot, mass, length, env, limits_t, grid_t):
+    result = dataclasses.replace(result, actuator=result.preset(chosen))
+    for table in (doc, robot, mass, length, env, limits_t, grid_t, actuator_t, presets_t):
         table.reject_unknown()
     return result
+
+
+def _actuator(t: _Table, name: str) -> Actuator:
+    actuator = Actuator(
+        name=name,
+        source=t.string("source"),
+        supply_v=t.positive("supply_v"),
+        resistance_ohm=t.positive("resistance_ohm"),
+        inductance_h=t.positive("inductance_h"),
+        torque_constant_nm_per_a=t.positive("torque_constant_nm_per_a"),
+        back_emf_v_s_per_rad=t.positive("back_emf_v_s_per_rad"),
+        gear_ratio=t.positive("gear_ratio"),
+        efficiency=t.fraction("efficiency"),
+        rotor_inertia_kg_m2=t.non_negative("rotor_inertia_kg_m2"),
+        viscous_nm_s_per_rad=t.non_negative("viscous_nm_s_per_rad"),
+        coulomb_nm=t.non_negative("coulomb_nm"),
+        max_duty=t.fraction("max_duty"),
+        current_limit_a=t.positive("current_limit_a"),
+        quiescent_a=t.non_negative("quiescent_a"),
+        encoder_counts_per_rev=t.integer("encoder_counts_per_rev", 4, 2**24),
+        encoder_side=t.choice("encoder_side", ("motor", "output")),
+        current_adc_bits=t.integer("current_adc_bits", 8, 24),
+        current_adc_range_a=t.positive("current_adc_range_a"),
+    )
+    t.reject_unknown()
+    return actuator
 
 
 class _Table:
@@ -168,6 +259,36 @@ class _Table:
         if number <= 0.0:
             raise RobotDescriptionError(f"must be positive, got {number:g}", self._key(name))
         return number
+
+    def non_negative(self, name: str) -> float:
+        number = self.number(name)
+        if number < 0.0:
+            raise RobotDescriptionError(f"must not be negative, got {number:g}", self._key(name))
+        return number
+
+    def fraction(self, name: str) -> float:
+        number = self.number(name)
+        if not 0.0 < number <= 1.0:
+            raise RobotDescriptionError(f"must be in (0, 1], got {number:g}", self._key(name))
+        return number
+
+    def integer(self, name: str, lo: int, hi: int) -> int:
+        value = self._get(name)
+        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+            raise RobotDescriptionError(f"must be an integer in [{lo}, {hi}], got {value!r}", self._key(name))
+        return value
+
+    def choice(self, name: str, options: tuple[str, ...]) -> str:
+        value = self._get(name)
+        if value not in options:
+            raise RobotDescriptionError(
+                f"must be one of {', '.join(options)}; got {value!r}", self._key(name)
+            )
+        return str(value)
+
+    def names(self) -> list[str]:
+        self._seen.update(self._data)
+        return list(self._data)
 
     def range(self, name: str) -> Range:
         value = self._get(name)

@@ -64,7 +64,9 @@ def test_missing_key_is_named(key: str) -> None:
     assert key in str(err.value)
 
 
-@pytest.mark.parametrize("key", [k for k in leaf_keys(packaged()) if not k.startswith("robot.")])
+@pytest.mark.parametrize(
+    "key", [k for k in leaf_keys(packaged()) if not k.startswith("robot.") and not k.endswith(".source")]
+)
 def test_mistyped_value_is_named(key: str) -> None:
     with pytest.raises(RobotDescriptionError, match=key.replace(".", r"\.")):
         parse_robot(with_value(key, "twelve grams"))
@@ -86,6 +88,13 @@ def test_mistyped_value_is_named(key: str) -> None:
         ("grid.theta1_deg", [-10.0, 180.0]),  # outside the joint limits
         ("mass.m1", True),  # a bool is not a number
         ("robot.name", ""),
+        ("actuators.micro-gearmotor.efficiency", 1.5),
+        ("actuators.micro-gearmotor.max_duty", 0.0),
+        ("actuators.micro-gearmotor.encoder_side", "both"),
+        ("actuators.micro-gearmotor.encoder_counts_per_rev", 4096.5),
+        ("actuators.sts3215.current_adc_bits", 40),
+        ("actuators.sts3215.coulomb_nm", -0.1),
+        ("actuator.preset", "warp-drive"),
     ],
 )
 def test_impossible_value_is_named(key: str, value: Any) -> None:
@@ -126,3 +135,26 @@ def test_file_round_trip(tmp_path: Path) -> None:
     robot = load_robot(copy)
     assert robot.m2 == 0.020
     assert robot == dataclasses.replace(load_robot(), m2=0.020)
+
+
+def test_actuator_presets(robot: Robot) -> None:
+    assert robot.actuator.name == "micro-gearmotor"
+    micro = robot.actuator
+    stall = (
+        micro.torque_constant_nm_per_a
+        * micro.gear_ratio
+        * micro.efficiency
+        * micro.supply_v
+        / micro.resistance_ohm
+    )
+    no_load = micro.supply_v / (micro.back_emf_v_s_per_rad * micro.gear_ratio)
+    assert stall == pytest.approx(0.177, rel=0.01) and no_load == pytest.approx(10.5, rel=0.02)  # SG90 class
+    sts = robot.preset("sts3215")
+    assert (sts.torque_constant_nm_per_a, sts.resistance_ohm, sts.rotor_inertia_kg_m2) == (
+        1.2116,
+        2.676,
+        0.0284,
+    )
+    assert sts.counts_per_joint_rev == 4096 and micro.counts_per_joint_rev == 409600
+    with pytest.raises(RobotDescriptionError, match="unknown preset"):
+        robot.preset("nope")
