@@ -1,0 +1,135 @@
+"""The firmware's build step: robot, actuator and tuning → integer constants.
+
+This is the only part of the firmware where floats appear, as they would in the script that
+generates a C header: every number the control ISR uses leaves here as an integer in a documented
+Q format. Gains come from a natural frequency and a damping ratio: the error dynamics of computed
+torque control are ë + Kd ė + Kp e = 0, so Kp = ωn², Kd = 2ζωn.
+
+Q formats (value = raw / 2ⁿ):
+
+=====================  ======  ==========================================
+signal                 format  range
+=====================  ======  ==========================================
+angle                  Q28     ±8 rad, 3.7e-9 rad
+angular velocity       Q16     ±32768 rad/s, 1.5e-5 rad/s
+angular acceleration   Q16     ±32768 rad/s²
+inertia                Q34     ±0.125 kg·m², 5.8e-11 kg·m²
+torque                 Q28     ±8 N·m, 3.7e-9 N·m
+current                Q24     ±128 A
+voltage                Q24     ±128 V
+duty                   Q15     ±1
+sin, cos               Q30     ±1
+gains Kp, Kd           Q16     1/s², 1/s
+=====================  ======  ==========================================
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from protocol.robot import Actuator, Robot
+
+__all__ = ["FirmwareConstants", "build_constants", "sine_table"]
+
+
+def q(value: float, bits: int) -> int:
+    """round(value · 2^bits), checked to fit int32."""
+    raw = round(value * (1 << bits))
+    if not -(2**31) <= raw < 2**31:
+        raise ValueError(f"{value!r} does not fit Q{bits} in 32 bits")
+    return raw
+
+
+def sine_table(bits: int = 10) -> tuple[int, ...]:
+    """round(sin(2πk/2^bits)·2³⁰) for k = 0..2^bits."""
+    n = 1 << bits
+    return tuple(round(math.sin(2 * math.pi * k / n) * (1 << 30)) for k in range(n + 1))
+
+
+@dataclass(frozen=True, slots=True)
+class FirmwareConstants:
+    """Every constant of the control ISR, all integers (see the module's table of Q formats)."""
+
+    rate_hz: int
+    kp_q16: int
+    kd_q16: int
+    # mass matrix terms, Q34 kg·m²
+    m1l1sq_q34: int
+    ml1sq_q34: int  # (m1 + m2) l1²
+    m2l1l2_q34: int
+    m2l2sq_q34: int
+    rotor_q34: int  # reflected rotor inertia of each joint
+    # gravity, Q28 N·m
+    g_shoulder_q28: int  # (m1 + m2) g l1
+    g_elbow_q28: int  # m2 g l2
+    inv_2pi_q30: int
+    # sensors
+    rad_per_count_q44: int
+    vel_per_count_q24: int  # rad/s for one count per tick
+    vel_filter_shift: int
+    current_per_adc_q24: int
+    # drive
+    amp_per_nm_q16: int  # 1 / (N η kt)
+    ohm_q16: int
+    volt_per_rad_s_q16: int  # ke · N: back-EMF per joint velocity
+    inv_supply_q16: int
+    max_duty_q15: int
+    current_limit_q24: int
+    # limits and the hold manoeuvre
+    position_min_q28: tuple[int, int, int]
+    position_max_q28: tuple[int, int, int]
+    velocity_limit_q16: int
+    hold_decel_q16_per_tick: int
+
+
+def build_constants(
+    robot: Robot,
+    actuator: Actuator | None = None,
+    *,
+    rate_hz: int = 1000,
+    natural_frequency_hz: float = 8.0,
+    damping: float = 1.0,
+    hold_deceleration: float = 20.0,
+    velocity_filter_shift: int = 2,
+) -> FirmwareConstants:
+    """The integer constants for ``robot`` driven by ``actuator`` (default: the robot's preset)."""
+    a = actuator or robot.actuator
+    if not 100 <= rate_hz <= 20000:
+        raise ValueError("rate_hz must be 100..20000")
+    wn = 2 * math.pi * natural_frequency_hz
+    if wn / rate_hz > 0.2:
+        raise ValueError(f"ωn·T = {wn / rate_hz:.2f}: too fast a loop for {rate_hz} Hz (keep it ≤ 0.2)")
+    lim = robot.limits
+    rad_per_count = 2 * math.pi / a.counts_per_joint_rev
+    return FirmwareConstants(
+        rate_hz=rate_hz,
+        kp_q16=q(wn * wn, 16),
+        kd_q16=q(2 * damping * wn, 16),
+        m1l1sq_q34=q(robot.m1 * robot.l1**2, 34),
+        ml1sq_q34=q((robot.m1 + robot.m2) * robot.l1**2, 34),
+        m2l1l2_q34=q(robot.m2 * robot.l1 * robot.l2, 34),
+        m2l2sq_q34=q(robot.m2 * robot.l2**2, 34),
+        rotor_q34=q(a.reflected_inertia, 34),
+        g_shoulder_q28=q((robot.m1 + robot.m2) * robot.g * robot.l1, 28),
+        g_elbow_q28=q(robot.m2 * robot.g * robot.l2, 28),
+        inv_2pi_q30=q(1 / (2 * math.pi), 30),
+        rad_per_count_q44=q(rad_per_count, 44),
+        vel_per_count_q24=q(rad_per_count * rate_hz, 24),
+        vel_filter_shift=velocity_filter_shift,
+        current_per_adc_q24=q(a.current_adc_range_a / (1 << (a.current_adc_bits - 1)), 24),
+        amp_per_nm_q16=q(1 / (a.gear_ratio * a.efficiency * a.torque_constant_nm_per_a), 16),
+        ohm_q16=q(a.resistance_ohm, 16),
+        volt_per_rad_s_q16=q(a.back_emf_v_s_per_rad * a.gear_ratio, 16),
+        inv_supply_q16=q(1 / a.supply_v, 16),
+        max_duty_q15=q(a.max_duty, 15) - (1 if a.max_duty == 1.0 else 0),
+        current_limit_q24=q(a.current_limit_a, 24),
+        position_min_q28=tuple(
+            q(math.radians(r[0]), 28) for r in (lim.theta0_deg, lim.theta1_deg, lim.theta2_deg)
+        ),  # type: ignore[arg-type]
+        position_max_q28=tuple(
+            q(math.radians(r[1]), 28) for r in (lim.theta0_deg, lim.theta1_deg, lim.theta2_deg)
+        ),  # type: ignore[arg-type]
+        velocity_limit_q16=q(lim.velocity_rad_s, 16),
+        hold_decel_q16_per_tick=q(hold_deceleration / rate_hz, 16),
+    )

@@ -1,0 +1,242 @@
+"""The control ISR and its reference generator: integers only (a test parses this file and fails on
+any float literal, true division or float function).
+
+Every tick the ISR (:meth:`Controller.isr`) samples the encoders, estimates velocity, takes the
+reference of this tick from :class:`Reference`, computes the computed-torque law
+
+    τ = M(q) (q̈d + Kd (q̇d − q̇) + Kp (qd − q)) + C(q, q̇) + G(q) + τ_ff
+
+with M including the rotors' reflected inertia, and turns τ into a current, a voltage (resistive drop
+plus back-EMF) and a PWM duty within the current and duty limits. Q formats: see
+:mod:`firmware_sim.firmware.constants`. Joint order: θ0 (base yaw), θ1 (shoulder), θ2 (elbow).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+from firmware_sim.firmware.constants import FirmwareConstants
+from firmware_sim.firmware.fixedpoint import angle_to_turn, cos_q30, div, mul, sat32, sin_q30, wrap32
+
+__all__ = ["Controller", "FixedSetpoint", "Reference"]
+
+# A setpoint in firmware units: (target tick, positions Q28, velocities Q16, torque feed-forwards Q28).
+FixedSetpoint = tuple[int, tuple[int, int, int], tuple[int, int, int], tuple[int, int, int]]
+Vector = list[int]
+
+
+def from_wire(target_tick: int, position_urad: tuple[int, ...], velocity_mrad_s: tuple[int, ...],
+              torque_1e5: tuple[int, ...]) -> FixedSetpoint:  # fmt: skip
+    """A setpoint's raw wire integers (1 µrad, 1 mrad/s, 10 µN·m) in firmware units, exactly."""
+    p, v, f = position_urad, velocity_mrad_s, torque_1e5
+    return (
+        target_tick,
+        (div(p[0] << 28, 1000000), div(p[1] << 28, 1000000), div(p[2] << 28, 1000000)),
+        (div(v[0] << 16, 1000), div(v[1] << 16, 1000), div(v[2] << 16, 1000)),
+        (div(f[0] << 28, 100000), div(f[1] << 28, 100000), div(f[2] << 28, 100000)),
+    )
+
+
+class Reference:
+    """Where the arm should be at each tick, from the setpoints received.
+
+    Between two setpoints it interpolates linearly (position and velocity; the acceleration is the
+    velocity step over the interval); past the last one it extrapolates by its velocity; when told
+    to :meth:`hold` it decelerates from the current reference at the hold deceleration to rest and
+    stays there (the controller keeps compensating gravity).
+    """
+
+    def __init__(self, k: FirmwareConstants) -> None:
+        self.k = k
+        self.queue: deque[FixedSetpoint] = deque()
+        self.previous: FixedSetpoint | None = None
+        self.holding = True
+        self.position: Vector = [0, 0, 0]
+        self.velocity: Vector = [0, 0, 0]
+        self.acceleration: Vector = [0, 0, 0]
+        self.torque: Vector = [0, 0, 0]
+
+    def start_at(self, position_q28: Vector) -> None:
+        """Hold still at ``position_q28`` (power-up, enable)."""
+        self.position = list(position_q28)
+        self.velocity = [0, 0, 0]
+        self.acceleration = [0, 0, 0]
+        self.torque = [0, 0, 0]
+        self.queue.clear()
+        self.previous = None
+        self.holding = True
+
+    def push(self, setpoint: FixedSetpoint) -> None:
+        self.queue.append(setpoint)
+        self.holding = False
+
+    def hold(self) -> None:
+        """Stop following setpoints: decelerate to rest and hold."""
+        self.queue.clear()
+        self.previous = None
+        self.holding = True
+        self.torque = [0, 0, 0]
+
+    def update(self, tick: int) -> None:
+        """The reference of ``tick`` into position/velocity/acceleration/torque."""
+        if self.holding:
+            self._decelerate()
+            return
+        queue = self.queue
+        while queue and queue[0][0] <= tick:
+            self.previous = queue.popleft()
+        prev = self.previous
+        rate = self.k.rate_hz
+        if prev is None:  # the first setpoint is still ahead: go there from where the reference is
+            if not queue:
+                self._decelerate()
+                return
+            prev = self.previous = (tick - 1, tuple(self.position), tuple(self.velocity), (0, 0, 0))  # type: ignore[assignment]
+            assert prev is not None
+        t0, p0, v0, f0 = prev
+        if queue:
+            t1, p1, v1, _ = queue[0]
+            span, done = t1 - t0, tick - t0
+            for j in range(3):
+                self.position[j] = p0[j] + div((p1[j] - p0[j]) * done, span)
+                self.velocity[j] = v0[j] + div((v1[j] - v0[j]) * done, span)
+                self.acceleration[j] = sat32(div((v1[j] - v0[j]) * rate, span))
+                self.torque[j] = f0[j]
+        else:  # late: extrapolate by the last velocity
+            late = tick - t0
+            for j in range(3):
+                self.position[j] = sat32(p0[j] + div(v0[j] * late << 12, rate))
+                self.velocity[j] = v0[j]
+                self.acceleration[j] = 0
+                self.torque[j] = f0[j]
+
+    def _decelerate(self) -> None:
+        step = self.k.hold_decel_q16_per_tick
+        rate = self.k.rate_hz
+        for j in range(3):
+            v = self.velocity[j]
+            if v > step:
+                self.velocity[j], self.acceleration[j] = v - step, -step * rate
+            elif v < -step:
+                self.velocity[j], self.acceleration[j] = v + step, step * rate
+            else:
+                self.velocity[j], self.acceleration[j] = 0, 0
+            self.position[j] = sat32(self.position[j] + div(self.velocity[j] << 12, rate))
+
+
+class Controller:
+    """The control ISR: encoders in, PWM duties out, all state in integers."""
+
+    def __init__(self, k: FirmwareConstants) -> None:
+        self.k = k
+        self.counts: Vector = [0, 0, 0]
+        self.position: Vector = [0, 0, 0]  # Q28 rad
+        self.velocity: Vector = [0, 0, 0]  # Q16 rad/s
+        self._velocity_q24: Vector = [0, 0, 0]
+        self.torque: Vector = [0, 0, 0]  # Q28 N·m
+        self.current: Vector = [0, 0, 0]  # Q24 A, commanded
+        self.duty: Vector = [0, 0, 0]  # Q15
+        self.saturated = 0  # bit j: joint j hit its current or duty limit this tick
+
+    def prime(self, counts: Vector) -> None:
+        """Take the first encoder reading without a velocity step."""
+        self.counts = [wrap32(c) for c in counts]
+        self.position = [sat32((c * self.k.rad_per_count_q44) >> 16) for c in self.counts]
+        self._velocity_q24 = [0, 0, 0]
+        self.velocity = [0, 0, 0]
+
+    def sense(self, counts: Vector) -> None:
+        """Positions from the encoders, velocities by differencing and a first-order filter."""
+        k = self.k
+        shift = k.vel_filter_shift
+        for j in range(3):
+            c = wrap32(counts[j])
+            step = wrap32(c - self.counts[j])
+            self.counts[j] = c
+            self.position[j] = sat32((c * k.rad_per_count_q44) >> 16)
+            f = self._velocity_q24[j]
+            f = sat32(f + ((sat32(step * k.vel_per_count_q24) - f) >> shift))
+            self._velocity_q24[j] = f
+            self.velocity[j] = f >> 8
+
+    def computed_torque(self, ref: Reference) -> Vector:
+        """τ (Q28 N·m) of the computed-torque law for the reference of this tick."""
+        k = self.k
+        p, v = self.position, self.velocity
+        a = [
+            sat32(ref.acceleration[j] + mul(k.kd_q16, ref.velocity[j] - v[j], 16)
+                  + mul(k.kp_q16, ref.position[j] - p[j], 28))
+            for j in range(3)
+        ]  # fmt: skip
+        t1 = angle_to_turn(p[1], k.inv_2pi_q30)
+        t2 = angle_to_turn(p[2], k.inv_2pi_q30)
+        t12 = (t1 + t2) & 0xFFFFFFFF
+        s1, c1 = sin_q30(t1), cos_q30(t1)
+        s2, c2 = sin_q30(t2), cos_q30(t2)
+        s12, c12 = sin_q30(t12), cos_q30(t12)
+        ml1sq, m2l1l2, m2l2sq, rotor = k.ml1sq_q34, k.m2l1l2_q34, k.m2l2sq_q34, k.rotor_q34
+        # mass matrix, Q34: M00 = (m1+m2) l1² c1² + 2 m2 l1 l2 c1 c12 + m2 l2² c12²
+        c1c12 = mul(c1, c12, 30)
+        m00 = (
+            mul(ml1sq, mul(c1, c1, 30), 30) + 2 * mul(m2l1l2, c1c12, 30) + mul(m2l2sq, mul(c12, c12, 30), 30)
+        )
+        m00 += rotor
+        l1l2c2 = mul(m2l1l2, c2, 30)
+        m11 = ml1sq + m2l2sq + 2 * l1l2c2 + rotor
+        m12 = m2l2sq + l1l2c2
+        m22 = m2l2sq + rotor
+        # Christoffel terms, Q34: ∂M00/∂θ1 = −2 (ml1sq s1 c1 + m2l1l2 (c1 s12 + c12 s1) + m2l2sq c12 s12)
+        cross = mul(c1, s12, 30) + mul(c12, s1, 30)
+        c12s12 = mul(c12, s12, 30)
+        d00_1 = -2 * (mul(ml1sq, mul(s1, c1, 30), 30) + mul(m2l1l2, cross, 30) + mul(m2l2sq, c12s12, 30))
+        d00_2 = -2 * (mul(m2l1l2, mul(c1, s12, 30), 30) + mul(m2l2sq, c12s12, 30))
+        d12_2 = -mul(m2l1l2, s2, 30)
+        d11_2 = 2 * d12_2
+        # velocity products, Q16 rad²/s²
+        w00, w01, w02 = mul(v[0], v[0], 16), mul(v[0], v[1], 16), mul(v[0], v[2], 16)
+        w11, w12, w22 = mul(v[1], v[1], 16), mul(v[1], v[2], 16), mul(v[2], v[2], 16)
+        cor0 = mul(d00_1, w01, 22) + mul(d00_2, w02, 22)
+        cor1 = -mul(d00_1, w00, 23) + mul(d11_2, w12, 22) + mul(d12_2, w22, 22)
+        cor2 = -mul(d00_2, w00, 23) - mul(d11_2, w11, 23)
+        # gravity, Q28
+        elbow = mul(k.g_elbow_q28, c12, 30)
+        shoulder = mul(k.g_shoulder_q28, c1, 30) + elbow
+        ff = ref.torque
+        tau = [
+            sat32(mul(m00, a[0], 22) + cor0 + ff[0]),
+            sat32(mul(m11, a[1], 22) + mul(m12, a[2], 22) + cor1 + shoulder + ff[1]),
+            sat32(mul(m12, a[1], 22) + mul(m22, a[2], 22) + cor2 + elbow + ff[2]),
+        ]
+        self.torque = tau
+        return tau
+
+    def drive(self, tau: Vector) -> Vector:
+        """Torque → current (limited) → voltage (R·i + back-EMF) → duty (limited), per joint."""
+        k = self.k
+        limit, max_duty = k.current_limit_q24, k.max_duty_q15
+        saturated = 0
+        for j in range(3):
+            i = mul(tau[j], k.amp_per_nm_q16, 20)
+            if i > limit or i < -limit:
+                i = limit if i > 0 else -limit
+                saturated |= 1 << j
+            volts = mul(i, k.ohm_q16, 16) + mul(self.velocity[j], k.volt_per_rad_s_q16, 8)
+            duty = mul(sat32(volts), k.inv_supply_q16, 25)
+            if duty > max_duty or duty < -max_duty:
+                duty = max_duty if duty > 0 else -max_duty
+                saturated |= 1 << j
+            self.current[j] = i
+            self.duty[j] = duty
+        self.saturated = saturated
+        return self.duty
+
+    def isr(self, counts: Vector, ref: Reference | None, tick: int) -> Vector:
+        """One control tick: sense, reference, control law, drive. ``ref`` None: outputs off."""
+        self.sense(counts)
+        if ref is None:
+            self.duty = [0, 0, 0]
+            self.current = [0, 0, 0]
+            self.torque = [0, 0, 0]
+            return self.duty
+        ref.update(tick)
+        return self.drive(self.computed_torque(ref))

@@ -1,0 +1,178 @@
+"""The integer firmware: no float anywhere in it, and its computed-torque law against a float64
+reference fed the same sensor values (firmware_sim.plant's inverse dynamics, itself checked
+against a sympy derivation)."""
+
+from __future__ import annotations
+
+import ast
+import math
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from firmware_sim.firmware import controller as controller_module
+from firmware_sim.firmware import fixedpoint as fixedpoint_module
+from firmware_sim.firmware.constants import FirmwareConstants, build_constants
+from firmware_sim.firmware.controller import Controller, Reference, from_wire
+from firmware_sim.plant import ArmParameters, ArmPlant
+from protocol.robot import Robot
+
+MAX_HOLDING_TORQUE = 0.0318  # N·m: eq. 7 at θ1 = θ2 = 0 for the paper's arm
+FLOAT_NAMES = {"float", "math", "numpy", "np", "truediv", "fsum", "round"}
+
+
+@pytest.mark.parametrize("module", [controller_module, fixedpoint_module], ids=lambda m: m.__name__)
+def test_no_float_in_the_firmware_source(module: Any) -> None:
+    tree = ast.parse(Path(module.__file__).read_text(encoding="utf-8"))
+    for node in ast.walk(tree):
+        assert not (isinstance(node, ast.Constant) and isinstance(node.value, float | complex)), (
+            f"float literal at line {node.lineno}"
+        )
+        assert not isinstance(node, ast.Div), f"true division at line {getattr(node, 'lineno', '?')}"
+        if isinstance(node, ast.Name | ast.alias):
+            name = node.id if isinstance(node, ast.Name) else node.name
+            assert name not in FLOAT_NAMES, f"{name} used in {module.__name__}"
+        if isinstance(node, ast.ImportFrom):
+            assert node.module in {
+                "__future__",
+                "collections",
+                "firmware_sim.firmware.constants",
+                "firmware_sim.firmware.fixedpoint",
+                "firmware_sim.firmware.sine_table",
+            }
+
+
+def only_ints(value: Any, where: str) -> None:
+    """Integers (flags may be bools), or containers of them; never a float."""
+    if isinstance(value, int):
+        return
+    if isinstance(value, list | tuple | deque):
+        for k, item in enumerate(value):
+            only_ints(item, f"{where}[{k}]")
+        return
+    if value is None:
+        return
+    raise AssertionError(f"{where} is {type(value).__name__}: {value!r}")
+
+
+def constants(robot: Robot) -> FirmwareConstants:
+    return build_constants(robot)
+
+
+def test_constants_are_integers(robot: Robot) -> None:
+    k = constants(robot)
+    for name in k.__slots__:  # type: ignore[attr-defined]
+        only_ints(getattr(k, name), name)
+
+
+def test_state_stays_integer_through_a_run(robot: Robot) -> None:
+    k = constants(robot)
+    ctl, ref = Controller(k), Reference(k)
+    ctl.prime([0, 1000, -2000])
+    ref.start_at(ctl.position)
+    ref.push(from_wire(50, (0, 100000, -50000), (0, 100, -50), (0, 10, 0)))
+    ref.push(from_wire(100, (0, 200000, -60000), (0, 0, 0), (0, 0, 0)))
+    for tick in range(150):
+        ctl.isr([0, 1000 + tick, -2000 - tick], ref, tick)
+        for obj in (ctl, ref):
+            for name, value in vars(obj).items():
+                if name != "k":
+                    only_ints(value, f"{type(obj).__name__}.{name}")
+    ref.hold()
+    for tick in range(150, 300):
+        ctl.isr([0, 1150, -2150], ref, tick)
+    only_ints(ctl.duty, "duty")
+
+
+def float_ctc(
+    robot: Robot, k: FirmwareConstants, q: list[float], qd: list[float], ref: dict[str, list[float]]
+) -> list[float]:
+    """The same law in float64: M(q)(q̈d + Kd ė + Kp e) + C(q, q̇) + G(q) + τ_ff."""
+    jr = robot.actuator.reflected_inertia
+    plant = ArmPlant(ArmParameters(robot.m1, robot.m2, robot.l1, robot.l2, robot.g, (jr, jr, jr)))
+    kp, kd = k.kp_q16 / 2**16, k.kd_q16 / 2**16
+    qdd = [ref["a"][j] + kd * (ref["v"][j] - qd[j]) + kp * (ref["p"][j] - q[j]) for j in range(3)]
+    tau = plant.inverse_dynamics(q, qd, qdd)
+    return [tau[j] + ref["f"][j] for j in range(3)]
+
+
+angle = st.floats(-math.pi, math.pi)
+speed = st.floats(-3.0, 3.0)
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    q=st.tuples(angle, st.floats(0, math.pi), angle),
+    qd=st.tuples(speed, speed, speed),
+    e=st.tuples(*[st.floats(-0.05, 0.05)] * 3),
+    ed=st.tuples(*[st.floats(-0.5, 0.5)] * 3),
+    acc=st.tuples(*[st.floats(-30.0, 30.0)] * 3),
+    ff=st.tuples(*[st.floats(-0.01, 0.01)] * 3),
+)
+def test_integer_ctc_matches_float_reference(
+    robot: Robot,
+    q: tuple[float, ...],
+    qd: tuple[float, ...],
+    e: tuple[float, ...],
+    ed: tuple[float, ...],
+    acc: tuple[float, ...],
+    ff: tuple[float, ...],
+) -> None:
+    k = constants(robot)
+    ctl, ref = Controller(k), Reference(k)
+    ctl.position = [round(v * 2**28) for v in q]
+    ctl.velocity = [round(v * 2**16) for v in qd]
+    ref.position = [ctl.position[j] + round(e[j] * 2**28) for j in range(3)]
+    ref.velocity = [ctl.velocity[j] + round(ed[j] * 2**16) for j in range(3)]
+    ref.acceleration = [round(v * 2**16) for v in acc]
+    ref.torque = [round(v * 2**28) for v in ff]
+    tau = [t / 2**28 for t in ctl.computed_torque(ref)]
+    # the reference sees exactly the integers the firmware saw
+    sensed_q = [v / 2**28 for v in ctl.position]
+    sensed_qd = [v / 2**16 for v in ctl.velocity]
+    decoded = {
+        "p": [v / 2**28 for v in ref.position],
+        "v": [v / 2**16 for v in ref.velocity],
+        "a": [v / 2**16 for v in ref.acceleration],
+        "f": [v / 2**28 for v in ref.torque],
+    }
+    expected = float_ctc(robot, k, sensed_q, sensed_qd, decoded)
+    worst = max(abs(a - b) for a, b in zip(tau, expected, strict=True))
+    assert worst <= 1e-3 * MAX_HOLDING_TORQUE, (worst, tau, expected)
+
+
+def test_holding_torque_at_rest_is_eq_7(robot: Robot) -> None:
+    k = constants(robot)
+    ctl, ref = Controller(k), Reference(k)
+    for t1, t2 in [(0.0, 0.0), (math.pi / 2, 0.0), (0.7, -1.2), (2.5, 2.0)]:
+        ctl.position = [0, round(t1 * 2**28), round(t2 * 2**28)]
+        ctl.velocity = [0, 0, 0]
+        ref.position, ref.velocity, ref.acceleration, ref.torque = (
+            list(ctl.position),
+            [0] * 3,
+            [0] * 3,
+            [0] * 3,
+        )
+        tau = [t / 2**28 for t in ctl.computed_torque(ref)]
+        elbow = robot.m2 * robot.g * robot.l2 * math.cos(t1 + t2)
+        shoulder = (robot.m1 + robot.m2) * robot.g * robot.l1 * math.cos(t1) + elbow
+        assert abs(tau[1] - shoulder) < 1e-6 * MAX_HOLDING_TORQUE * 100 and abs(tau[2] - elbow) < 1e-6 * 3.2
+
+
+def test_drive_limits_current_and_duty(robot: Robot) -> None:
+    k = constants(robot)
+    ctl = Controller(k)
+    duty = ctl.drive([2**31 - 1, -(2**31), 0])
+    assert ctl.current[0] == k.current_limit_q24 and ctl.current[1] == -k.current_limit_q24
+    assert abs(duty[0]) <= k.max_duty_q15 and abs(duty[1]) <= k.max_duty_q15 and duty[2] == 0
+    assert ctl.saturated & 0b011 == 0b011
+
+
+def test_wire_conversion_is_exact() -> None:
+    _, p, v, f = from_wire(7, (1000000, -1, 0), (1000, -2100, 0), (100000, 3180, -1))
+    assert p == (2**28, -268, 0) and v[0] == 2**16 and f[0] == 2**28  # −1 µrad = −268.4 Q28 counts, truncated
+    assert abs(v[1] / 2**16 + 2.1) < 2**-16 and abs(f[1] / 2**28 - 0.0318) < 2**-27
