@@ -9,7 +9,7 @@ STAMP  := $(VENV)/.installed-stamp
 
 .PHONY: demo test lint bench clean
 
-$(STAMP): pyproject.toml setup.py host/planning/_gridsearch.c
+$(STAMP): pyproject.toml setup.py host/planning/_gridsearch.c firmware_sim/_hardware.c
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
@@ -32,4 +32,4 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_protocol.py
 
 clean:
-	rm -rf $(VENV) build *.egg-info host/planning/*.so
+	rm -rf $(VENV) build *.egg-info host/planning/*.so firmware_sim/*.so

@@ -1,4 +1,4 @@
-"""Build script for the planner's compiled kernel; all other metadata lives in pyproject.toml."""
+"""Build script for the compiled kernels (planner search, rig hardware); metadata is in pyproject.toml."""
 
 from setuptools import Extension, setup
 
@@ -8,6 +8,11 @@ setup(
             "host.planning._gridsearch",
             sources=["host/planning/_gridsearch.c"],
             extra_compile_args=["-O3", "-std=c99", "-Wall", "-Wextra"],
-        )
+        ),
+        Extension(
+            "firmware_sim._hardware",
+            sources=["firmware_sim/_hardware.c"],
+            extra_compile_args=["-O3", "-std=c99", "-Wall", "-Wextra"],
+        ),
     ]
 )

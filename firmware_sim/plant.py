@@ -127,9 +127,14 @@ class ArmPlant:
         )
 
     def acceleration(
-        self, state: State, tau: tuple[float, float, float], friction: bool = True
+        self,
+        state: State,
+        tau: tuple[float, float, float],
+        friction: bool = True,
+        damping: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> tuple[float, float, float]:
-        """q̈ from the equation of motion for joint torques ``tau`` (N·m)."""
+        """q̈ from the equation of motion for joint torques ``tau − damping·q̇`` (N·m; the damping
+        term is how a voltage-driven motor's back-EMF enters, see :mod:`firmware_sim.motor`)."""
         q, qd = state[:3], state[3:]
         m00, m11, m12, m22 = self.mass_matrix(q)
         jr = self.p.rotor_inertia
@@ -138,9 +143,9 @@ class ArmPlant:
         m22 += jr[2]
         c, g = self.coriolis(q, qd), self.gravity(q)
         f = self.friction(qd) if friction else (0.0, 0.0, 0.0)
-        r0 = tau[0] - c[0] - g[0] - f[0]
-        r1 = tau[1] - c[1] - g[1] - f[1]
-        r2 = tau[2] - c[2] - g[2] - f[2]
+        r0 = tau[0] - damping[0] * qd[0] - c[0] - g[0] - f[0]
+        r1 = tau[1] - damping[1] * qd[1] - c[1] - g[1] - f[1]
+        r2 = tau[2] - damping[2] * qd[2] - c[2] - g[2] - f[2]
         det = m11 * m22 - m12 * m12
         return r0 / m00, (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
@@ -160,9 +165,19 @@ class ArmPlant:
 
     # --- integration --------------------------------------------------------------------------------
 
-    def step(self, state: State, tau: tuple[float, float, float], dt: float, friction: bool = True) -> State:
-        """One classical RK4 step of ``dt`` seconds with ``tau`` held constant (zero-order hold)."""
-        acc = self.acceleration
+    def step(
+        self,
+        state: State,
+        tau: tuple[float, float, float],
+        dt: float,
+        friction: bool = True,
+        damping: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> State:
+        """One classical RK4 step of ``dt`` seconds with ``tau`` and ``damping`` held (zero-order hold)."""
+
+        def acc(s: State, t: tuple[float, float, float], f: bool) -> tuple[float, float, float]:
+            return self.acceleration(s, t, f, damping)
+
         q0, q1, q2, w0, w1, w2 = state
         a = acc(state, tau, friction)
         h = 0.5 * dt

@@ -1,0 +1,138 @@
+"""A virtual power analyzer after the Yokogawa WT3000 (manual IM 760301-01E), on the supply line.
+
+It samples supply voltage and current at ``sample_rate_hz`` (the real instrument takes ~200 kS/s;
+the simulated signals only change at the plant's step, so sampling at that step loses nothing),
+quantises each sample with a 16-bit converter spanning ±140% of the range, and applies a seeded
+calibration error per range within the instrument's DC power accuracy, ±(0.05% of reading + 0.1%
+of range): a gain error of up to ±0.05% and an offset of up to ±0.1% of the power range, drawn once
+per range from ``seed`` (systematic, as a real instrument's are).
+
+Ranges: voltage 15, 30, 60, 100, 150, 300, 600, 1000 V; current (the 2 A input element) 5, 10, 20,
+50, 100, 200, 500 mA, 1, 2 A; the power range is their product. Auto-range goes up after an interval
+whose peak exceeded 110% of the range, down after one whose peak stayed below 30% of it and within
+125% of the next lower range. An interval whose peak exceeded 140% of the range is flagged
+over-range (the instrument's -OL-). Each update interval (50 ms default) it publishes the mean power,
+and it integrates WP = Σ u·i·Δt with WP+ and WP− kept apart.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass, field
+
+__all__ = ["AnalyzerConfig", "PowerAnalyzer", "Reading"]
+
+VOLTAGE_RANGES = (15.0, 30.0, 60.0, 100.0, 150.0, 300.0, 600.0, 1000.0)
+CURRENT_RANGES = (0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0)
+READING_ACCURACY = 0.0005  # of reading
+RANGE_ACCURACY = 0.001  # of range
+
+
+@dataclass(frozen=True, slots=True)
+class AnalyzerConfig:
+    sample_rate_hz: float = 4000.0
+    update_interval_s: float = 0.05
+    seed: int = 3000
+    auto_range: bool = True
+    voltage_range: float = 15.0
+    current_range: float = 0.5
+
+
+@dataclass(frozen=True, slots=True)
+class Reading:
+    """One update: mean power (W) over the interval, integrated energies (J) since reset, the power
+    range (W) in use and whether the interval went over range."""
+
+    time_s: float
+    power_w: float
+    energy_j: float
+    energy_pos_j: float
+    energy_neg_j: float
+    power_range_w: float
+    over_range: bool
+    auto_range: bool
+
+
+@dataclass
+class PowerAnalyzer:
+    config: AnalyzerConfig = field(default_factory=AnalyzerConfig)
+
+    def __post_init__(self) -> None:
+        c = self.config
+        self._rng = random.Random(c.seed)
+        self._errors: dict[tuple[float, float], tuple[float, float]] = {}
+        self.voltage_range = c.voltage_range
+        self.current_range = c.current_range
+        self.dt = 1.0 / c.sample_rate_hz
+        self.samples_per_update = max(1, round(c.update_interval_s * c.sample_rate_hz))
+        self.energy = self.energy_pos = self.energy_neg = 0.0
+        self.readings: list[Reading] = []
+        self._n = 0
+        self._sum = 0.0
+        self._peak_u = self._peak_i = 0.0
+        self._time = 0.0
+
+    def _calibration(self) -> tuple[float, float]:
+        key = (self.voltage_range, self.current_range)
+        if key not in self._errors:  # drawn once per range, in the order ranges are first used
+            gain = self._rng.uniform(-READING_ACCURACY, READING_ACCURACY)
+            offset = self._rng.uniform(-RANGE_ACCURACY, RANGE_ACCURACY) * self.power_range
+            self._errors[key] = (gain, offset)
+        return self._errors[key]
+
+    @property
+    def power_range(self) -> float:
+        return self.voltage_range * self.current_range
+
+    def accuracy(self, power_w: float) -> float:
+        """The instrument's stated DC power accuracy at this reading and range (W)."""
+        return READING_ACCURACY * abs(power_w) + RANGE_ACCURACY * self.power_range
+
+    @staticmethod
+    def _quantise(x: float, rng: float) -> float:
+        step = 1.4 * rng / 32768
+        span = 32767 * step
+        return max(-span, min(span, round(x / step) * step))
+
+    def sample(self, voltage: float, current: float) -> Reading | None:
+        """Take one sample; returns the reading when an update interval completes."""
+        u = self._quantise(voltage, self.voltage_range)
+        i = self._quantise(current, self.current_range)
+        gain, offset = self._calibration()
+        p = u * i * (1.0 + gain) + offset
+        self._sum += p
+        self._peak_u = max(self._peak_u, abs(voltage))
+        self._peak_i = max(self._peak_i, abs(current))
+        e = p * self.dt
+        self.energy += e
+        if e >= 0:
+            self.energy_pos += e
+        else:
+            self.energy_neg += e
+        self._n += 1
+        self._time += self.dt
+        if self._n < self.samples_per_update:
+            return None
+        return self._publish()
+
+    def _publish(self) -> Reading:
+        over = self._peak_u > 1.4 * self.voltage_range or self._peak_i > 1.4 * self.current_range
+        reading = Reading(
+            self._time, self._sum / self._n, self.energy, self.energy_pos, self.energy_neg,
+            self.power_range, over, self.config.auto_range,
+        )  # fmt: skip
+        self.readings.append(reading)
+        if self.config.auto_range:
+            self.voltage_range = _next_range(VOLTAGE_RANGES, self.voltage_range, self._peak_u)
+            self.current_range = _next_range(CURRENT_RANGES, self.current_range, self._peak_i)
+        self._n, self._sum, self._peak_u, self._peak_i = 0, 0.0, 0.0, 0.0
+        return reading
+
+
+def _next_range(ranges: tuple[float, ...], current: float, peak: float) -> float:
+    k = ranges.index(current)
+    if peak > 1.1 * current and k + 1 < len(ranges):
+        return ranges[k + 1]
+    if k > 0 and peak < 0.3 * current and peak < 1.25 * ranges[k - 1]:
+        return ranges[k - 1]
+    return current

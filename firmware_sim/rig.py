@@ -1,0 +1,318 @@
+"""The virtual controller on its bench: firmware, motors, arm and power analyzer, timer-driven.
+
+Time is an integer tick count (the control timer). Each tick:
+
+1. **ISR** — the firmware samples the encoders (the arm as it is at the start of the tick), runs
+   the computed-torque law and writes new PWM duties, which take effect at the *next* tick: one
+   tick of sample → compute → PWM latency, as on a timer-triggered MCU.
+2. **Hardware** — the arm and motors run ``substeps`` RK4 steps (4 kHz by default; see
+   :mod:`firmware_sim.plant` for why that is converged) under the duties latched last tick; the
+   power analyzer samples the supply at each step.
+3. **Main loop** — between interrupts the firmware services its link (the protocol's device
+   endpoint), hands new setpoints to the reference generator, and sends telemetry and analyzer
+   readings.
+
+``run(ticks)`` is lockstep: as fast as the host computer allows, bit-identical across runs.
+:func:`run_realtime` paces ticks by a clock (hybrid sleep/spin) and reports lateness and
+overruns; it never shifts the timeline — tick k is due at start + k·T whatever happened before.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import statistics
+import struct
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from firmware_sim.analyzer import AnalyzerConfig, PowerAnalyzer, Reading
+from firmware_sim.firmware.constants import FirmwareConstants, build_constants
+from firmware_sim.firmware.controller import Controller, Reference, from_wire
+from firmware_sim.hardware import Hardware
+from firmware_sim.motor import Motors
+from firmware_sim.plant import ArmParameters, ArmPlant
+from firmware_sim.sensors import CurrentAdc, Encoders
+from protocol.messages import (
+    ANGLE,
+    TORQUE,
+    VELOCITY,
+    AnalyzerFlags,
+    AnalyzerReading,
+    DeviceState,
+    FaultCode,
+    Setpoint,
+    Telemetry,
+)
+from protocol.robot import Actuator, Robot
+from protocol.session import DeviceConfig, DeviceEndpoint
+from protocol.transport.base import Transport
+
+__all__ = ["Rig", "RigConfig", "TimingStats", "run_realtime"]
+
+
+@dataclass(frozen=True, slots=True)
+class RigConfig:
+    rate_hz: int = 1000
+    substeps: int = 4
+    telemetry_ticks: int = 10
+    natural_frequency_hz: float = 8.0
+    damping: float = 1.0
+    initial_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    device: DeviceConfig = field(default_factory=DeviceConfig)
+    analyzer: AnalyzerConfig = field(default_factory=AnalyzerConfig)
+
+
+@dataclass
+class Energy:
+    """Integrals over the run (J), from the plant's own signals (trapezoidal over plant steps)."""
+
+    supply: float = 0.0
+    copper: float = 0.0
+    shaft: float = 0.0  # Σ kt·i·ω_motor
+    joint: float = 0.0  # Σ τ·ω at the joints
+    friction: float = 0.0
+
+
+class Rig:
+    """Firmware + hardware of one controller; ``transport`` is the device side of its link (or
+    ``None`` to drive it directly through :attr:`endpoint`-less calls in tests)."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        transport: Transport | None,
+        config: RigConfig | None = None,
+        actuator: Actuator | None = None,
+    ) -> None:
+        self.robot = robot
+        self.config = cfg = config or RigConfig()
+        self.actuator = a = actuator or robot.actuator
+        plant_rate = float(cfg.rate_hz * cfg.substeps)
+        if cfg.analyzer.sample_rate_hz != plant_rate:  # the analyzer samples at every plant step
+            cfg = self.config = dataclasses.replace(
+                cfg, analyzer=dataclasses.replace(cfg.analyzer, sample_rate_hz=plant_rate)
+            )
+        self.k: FirmwareConstants = build_constants(
+            robot, a, rate_hz=cfg.rate_hz, natural_frequency_hz=cfg.natural_frequency_hz, damping=cfg.damping
+        )
+        jr = a.reflected_inertia
+        self.plant = ArmPlant(
+            ArmParameters(
+                robot.m1,
+                robot.m2,
+                robot.l1,
+                robot.l2,
+                robot.g,
+                (jr, jr, jr),
+                (a.viscous_nm_s_per_rad,) * 3,
+                (a.coulomb_nm,) * 3,
+            )
+        )
+        self.motors = Motors(a)
+        self.hardware = Hardware(self.plant, self.motors)
+        self.encoders = Encoders(a)
+        self.adc = CurrentAdc(a)
+        self.analyzer = PowerAnalyzer(cfg.analyzer)
+        self.controller = Controller(self.k)
+        self.reference = Reference(self.k)
+        self.endpoint = (
+            DeviceEndpoint(transport, cfg.device, validate=self._validate) if transport is not None else None
+        )
+        q0 = tuple(math.radians(d) for d in cfg.initial_deg)
+        self.state = (q0[0], q0[1], q0[2], 0.0, 0.0, 0.0)
+        self.tick = 0
+        self.dt = 1.0 / (cfg.rate_hz * cfg.substeps)
+        self.duty_latched = (0.0, 0.0, 0.0)  # what the bridge applies during this tick
+        self.energy = Energy()
+        self.controller.prime(self.encoders.read(self.state[:3]))
+        self.reference.start_at(self.controller.position)
+        self.enabled = False
+        self._pushed = 0
+        self._state_seen = DeviceState.DISABLED
+        self._digest = hashlib.sha256()
+        self.log_digest = True
+        self.last_reading: Reading | None = None
+
+    # --- one tick ----------------------------------------------------------------------------------
+
+    def step(self) -> None:
+        """One control period: ISR, hardware, main loop."""
+        tick = self.tick
+        counts = self.encoders.read(self.state[:3])
+        active = self.endpoint is None or self.endpoint.state is not DeviceState.DISABLED
+        duty_q15 = self.controller.isr(counts, self.reference if active and self.enabled else None, tick)
+        if self.log_digest:
+            self._digest.update(
+                struct.pack("<I3i3i3i", tick & 0xFFFFFFFF, *counts, *duty_q15, *self.controller.torque)
+            )
+        self._hardware()
+        self.duty_latched = tuple(self.motors.clamp(d / 32768) for d in duty_q15)  # type: ignore[assignment]
+        if self.endpoint is not None:
+            self._main_loop(tick)
+        self.tick = tick + 1
+
+    def run(self, ticks: int) -> None:
+        """Lockstep: ``ticks`` control periods as fast as possible."""
+        for _ in range(ticks):
+            self.step()
+
+    def _hardware(self) -> None:
+        result = self.hardware.tick(self.state, self.duty_latched, self.config.substeps, self.dt)
+        self.state = result.state
+        e, energy = result.energies, self.energy
+        energy.supply += e[0]
+        energy.copper += e[1]
+        energy.shaft += e[2]
+        energy.joint += e[3]
+        energy.friction += e[4]
+        supply_v, analyzer = self.actuator.supply_v, self.analyzer
+        for current in result.supply_currents:
+            reading = analyzer.sample(supply_v, current)
+            if reading is not None:
+                self.last_reading = reading
+                self._publish(reading)
+
+    # --- main loop ---------------------------------------------------------------------------------
+
+    def _main_loop(self, tick: int) -> None:
+        ep = self.endpoint
+        assert ep is not None
+        ep.service(tick)
+        state = ep.state
+        if state is not self._state_seen:
+            if state is DeviceState.DISABLED:
+                self.enabled = False
+            elif self._state_seen is DeviceState.DISABLED:  # enabling: hold where the arm is
+                self.enabled = True
+                self.reference.start_at(self.controller.position)
+            if state is not DeviceState.STREAMING:
+                self.reference.hold()  # stop, fault or new session: decelerate and hold
+            self._state_seen = state
+            self._pushed = ep.applied + len(ep.fifo)
+        if state is DeviceState.STREAMING:
+            accepted = ep.applied + len(ep.fifo)
+            fresh = accepted - self._pushed
+            if fresh > 0:
+                for sp in list(ep.fifo)[len(ep.fifo) - fresh :]:
+                    self.reference.push(_fixed(sp))
+                self._pushed = accepted
+            ep.take_due(tick)
+        if tick % self.config.telemetry_ticks == 0:
+            self._telemetry(tick)
+
+    def _telemetry(self, tick: int) -> None:
+        assert self.endpoint is not None
+        c = self.controller
+        amps = self.adc.read(self.motors.sample(self.duty_latched, self.state[3:]).current)
+        reading = self.last_reading
+        self.endpoint.transport.send(
+            Telemetry(
+                tick & 0xFFFFFFFF,
+                reading.power_w if reading else math.nan,
+                tuple(p / 2**28 for p in c.position),
+                tuple(v / 2**16 for v in c.velocity),
+                tuple(n * self.adc.per_count for n in amps),
+            )
+        )
+
+    def _publish(self, reading: Reading) -> None:
+        if self.endpoint is None:
+            return
+        flags = AnalyzerFlags.OVER_RANGE if reading.over_range else AnalyzerFlags.NONE
+        if reading.auto_range:
+            flags |= AnalyzerFlags.AUTO_RANGE
+        self.endpoint.transport.send(
+            AnalyzerReading(
+                self.tick & 0xFFFFFFFF, reading.power_w, reading.energy_j, reading.power_range_w, flags
+            )
+        )
+
+    def _validate(self, sp: Setpoint) -> FaultCode | None:
+        k = self.k
+        _, p, v, _ = _fixed(sp)
+        for j in range(3):
+            if not k.position_min_q28[j] <= p[j] <= k.position_max_q28[j]:
+                return FaultCode.POSITION_LIMIT
+            if abs(v[j]) > k.velocity_limit_q16 * 105 // 100:  # 5% margin for the trajectory's rounding
+                return FaultCode.VELOCITY_LIMIT
+        return None
+
+    # --- direct control (tests, sweeps) ------------------------------------------------------------
+
+    def enable(self) -> None:
+        """Enable without a link (direct API): hold where the arm is."""
+        self.enabled = True
+        self.reference.start_at(self.controller.position)
+
+    def command(
+        self,
+        target_tick: int,
+        position: tuple[float, float, float],
+        velocity: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> None:
+        """Queue a setpoint directly (no link), converted exactly as the wire would carry it."""
+        self.reference.push(_fixed(Setpoint(0, target_tick, position, velocity, (0.0, 0.0, 0.0))))
+
+    def digest(self) -> str:
+        """SHA-256 of the integer log (tick, encoder counts, duties, torques) so far."""
+        return self._digest.hexdigest()
+
+
+def _fixed(sp: Setpoint) -> tuple[int, tuple[int, int, int], tuple[int, int, int], tuple[int, int, int]]:
+    """Wire integers of a decoded setpoint (exactly what the frame carried), in firmware units."""
+    return from_wire(
+        sp.target_tick,
+        tuple(ANGLE.encode(x) for x in sp.position),
+        tuple(VELOCITY.encode(x) for x in sp.velocity),
+        tuple(TORQUE.encode(x) for x in sp.torque),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class TimingStats:
+    """Lateness of tick starts against their deadlines (s) and ticks that ran past the next one."""
+
+    ticks: int
+    p50: float
+    p99: float
+    max: float
+    overruns: int
+
+
+def run_realtime(
+    rig: Rig,
+    seconds: float,
+    clock: Callable[[], float] = time.perf_counter,
+    sleep: Callable[[float], None] = time.sleep,
+    spin: float = 0.0005,
+) -> TimingStats:
+    """Pace ``rig`` at its control rate for ``seconds`` by ``clock``: sleep until ``spin`` before
+    each deadline, then spin. Deadlines are start + k·T: an overrun never shifts the timeline."""
+    period = 1.0 / rig.config.rate_hz
+    ticks = round(seconds * rig.config.rate_hz)
+    start = clock()
+    lateness = []
+    overruns = 0
+    for k in range(ticks):
+        deadline = start + k * period
+        now = clock()
+        if deadline - now > spin:
+            sleep(deadline - now - spin)
+        while clock() < deadline:
+            pass
+        late = clock() - deadline
+        lateness.append(late)
+        if late > period:
+            overruns += 1
+        rig.step()
+    lateness.sort()
+    return TimingStats(
+        ticks,
+        statistics.median(lateness),
+        lateness[min(len(lateness) - 1, int(0.99 * len(lateness)))],
+        lateness[-1],
+        overruns,
+    )
