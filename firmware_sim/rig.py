@@ -119,7 +119,15 @@ class Rig:
         self.controller = Controller(self.k)
         self.reference = Reference(self.k)
         self.endpoint = (
-            DeviceEndpoint(transport, cfg.device, validate=self._validate) if transport is not None else None
+            DeviceEndpoint(
+                transport,
+                cfg.device,
+                validate=self._validate,
+                on_accept=self._accept,
+                on_clear=self.reference.hold,
+            )
+            if transport is not None
+            else None
         )
         q0 = tuple(math.radians(d) for d in cfg.initial_deg)
         self.state = (q0[0], q0[1], q0[2], 0.0, 0.0, 0.0)
@@ -130,7 +138,6 @@ class Rig:
         self.controller.prime(self.encoders.read(self.state[:3]))
         self.reference.start_at(self.controller.position)
         self.enabled = False
-        self._pushed = 0
         self._state_seen = DeviceState.DISABLED
         self._digest = hashlib.sha256()
         self.log_digest = True
@@ -191,14 +198,7 @@ class Rig:
             if state is not DeviceState.STREAMING:
                 self.reference.hold()  # stop, fault or new session: decelerate and hold
             self._state_seen = state
-            self._pushed = ep.applied + len(ep.fifo)
         if state is DeviceState.STREAMING:
-            accepted = ep.applied + len(ep.fifo)
-            fresh = accepted - self._pushed
-            if fresh > 0:
-                for sp in list(ep.fifo)[len(ep.fifo) - fresh :]:
-                    self.reference.push(_fixed(sp))
-                self._pushed = accepted
             ep.take_due(tick)
         if tick % self.config.telemetry_ticks == 0:
             self._telemetry(tick)
@@ -229,6 +229,12 @@ class Rig:
                 self.tick & 0xFFFFFFFF, reading.power_w, reading.energy_j, reading.power_range_w, flags
             )
         )
+
+    def _accept(self, sp: Setpoint) -> None:
+        if not self.enabled:  # accepted while the rig still thinks it is disabled: enable first
+            self.enabled = True
+            self.reference.start_at(self.controller.position)
+        self.reference.push(_fixed(sp))
 
     def _validate(self, sp: Setpoint) -> FaultCode | None:
         k = self.k

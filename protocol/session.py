@@ -94,12 +94,26 @@ class DeviceEndpoint:
     and, between control interrupts, :meth:`service` (receive, watchdogs, heartbeat, acks).
     ``validate`` judges each in-order setpoint before it is accepted (joint and velocity limits);
     a reason it returns rejects the setpoint, which is never applied, and latches that fault.
+    ``on_accept`` is called with each setpoint accepted into the FIFO, in order, so that the
+    firmware can interpolate towards setpoints before they are due; ``on_clear`` is called whenever
+    the FIFO is dropped (stop, fault, disable, a new session), when the firmware must hold.
     """
 
-    def __init__(self, transport: Transport, config: DeviceConfig, validate: Validator | None = None) -> None:
+    def __init__(
+        self,
+        transport: Transport,
+        config: DeviceConfig,
+        validate: Validator | None = None,
+        on_accept: Callable[[Setpoint], None] | None = None,
+        on_clear: Callable[[], None] | None = None,
+    ) -> None:
         self.transport = transport
         self.config = config
         self.validate = validate
+        self.on_accept = on_accept  # the firmware's interpolator sees each setpoint as it is accepted
+        self.on_clear = (
+            on_clear  # … and is told whenever the FIFO is dropped (stop, fault, disable, new session)
+        )
         self.state = DeviceState.DISABLED
         self.faults = 0  # bit k = FaultCode k latched
         self.fifo: deque[Setpoint] = deque()
@@ -152,6 +166,11 @@ class DeviceEndpoint:
         self._ack_due = True
         return due
 
+    def _clear(self) -> None:
+        self.fifo.clear()
+        if self.on_clear is not None:
+            self.on_clear()
+
     def peek(self) -> Setpoint | None:
         """The next setpoint in the FIFO (for interpolation), or ``None``."""
         return self.fifo[0] if self.fifo else None
@@ -164,7 +183,7 @@ class DeviceEndpoint:
         self.faults |= 1 << code
         if self.state is not DeviceState.DISABLED:
             self.state = DeviceState.FAULT
-        self.fifo.clear()
+        self._clear()
         if first:
             self.events.append(f"tick {self.tick}: fault {code.name}: {FAULT_TEXT[code]}")
             self.transport.send(FaultReport(self.tick & 0xFFFFFFFF, code, 1, detail & 0xFFFF))
@@ -199,6 +218,7 @@ class DeviceEndpoint:
         if compatible and hello.session != self.session:  # a repeated Hello only gets its answer again
             if self.state is DeviceState.STREAMING:
                 self.state = DeviceState.HOLDING
+            self._clear()
             self._reset_stream()
             self.session = hello.session
             self._last_command = None
@@ -225,7 +245,7 @@ class DeviceEndpoint:
                 status = CommandStatus.REFUSED
         elif code is CommandCode.DISABLE:
             self.state = DeviceState.DISABLED
-            self.fifo.clear()
+            self._clear()
         elif code is CommandCode.CLEAR_FAULT:
             cleared = self.faults
             self.faults = 0
@@ -240,7 +260,7 @@ class DeviceEndpoint:
             if self.state is DeviceState.STREAMING:
                 self.state = DeviceState.HOLDING
                 self.events.append(f"tick {self.tick}: stop: holding, {len(self.fifo)} setpoints dropped")
-            self.fifo.clear()
+            self._clear()
             self._ack_due = True
         return status, self.state
 
@@ -270,6 +290,8 @@ class DeviceEndpoint:
             self.latch(FaultCode.FIFO_OVERFLOW, sp.seq)
             return
         self.fifo.append(sp)
+        if self.on_accept is not None:
+            self.on_accept(sp)
         self.expected_seq = (self.expected_seq + 1) & 0xFFFF
         self._last_rx_tick = self.tick
         self._last_target_tick = sp.target_tick

@@ -1,0 +1,159 @@
+"""The rig: compiled hardware equals the Python model, runs are bit-identical, energy balances,
+the analyzer is within its accuracy, the firmware tracks the paper's path and holds when the
+stream stops."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rig_helpers import Bench, smoothed_trajectory, tracking_error
+
+from firmware_sim.hardware import tick_python
+from firmware_sim.rig import Rig, RigConfig, run_realtime
+from host.grid import Grid
+from host.planning import plan
+from host.powermap import power_map
+from protocol.messages import DeviceState, FaultCode, Setpoint
+from protocol.robot import Robot
+
+angle = st.floats(-3.0, 3.0)
+speed = st.floats(-4.0, 4.0)
+duty = st.floats(-0.95, 0.95)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.tuples(angle, angle, angle, speed, speed, speed), st.tuples(duty, duty, duty))
+def test_compiled_hardware_equals_the_python_model(robot: Robot, state: tuple[float, ...],
+                                                    duties: tuple[float, float, float]) -> None:  # fmt: skip
+    rig = Rig(robot, None)
+    ours = rig.hardware.tick(state, duties, 4, rig.dt)  # type: ignore[arg-type]
+    ref = tick_python(rig.plant, rig.motors, state, duties, 4, rig.dt)  # type: ignore[arg-type]
+    assert np.allclose(ours.state, ref.state, rtol=1e-12, atol=1e-14)
+    assert np.allclose(ours.energies, ref.energies, rtol=1e-10, atol=1e-16)
+    assert np.allclose(ours.supply_currents, ref.supply_currents, rtol=1e-12, atol=1e-15)
+
+
+def scripted_move(robot: Robot) -> Rig:
+    rig = Rig(robot, None, RigConfig(initial_deg=(0.0, 10.0, 20.0)))
+    rig.enable()
+    for k in range(1, 401):
+        s = 0.5 - 0.5 * math.cos(math.pi * k / 400)
+        w = 0.5 * math.pi / 0.4 * math.sin(math.pi * k / 400)
+        rig.command(100 + k, (0.0, math.radians(10 + 40 * s), math.radians(20 - 60 * s)),
+                    (0.0, math.radians(40) * w, -math.radians(60) * w))  # fmt: skip
+    rig.run(700)
+    return rig
+
+
+def test_lockstep_runs_are_bit_identical(robot: Robot) -> None:
+    a, b = scripted_move(robot), scripted_move(robot)
+    assert a.digest() == b.digest()
+    assert a.state == b.state and a.analyzer.energy == b.analyzer.energy
+
+
+def test_energy_balances(robot: Robot) -> None:
+    rig = Rig(robot, None, RigConfig(initial_deg=(0.0, 10.0, 20.0)))
+    start = rig.state
+    ke0, pe0 = rig.plant.energy(start)
+    rig = scripted_move(robot)
+    ke1, pe1 = rig.plant.energy(rig.state)
+    e = rig.energy
+    seconds = rig.tick / rig.config.rate_hz
+    quiescent = rig.actuator.supply_v * rig.actuator.quiescent_a * seconds
+    # electrical: what the supply gave the motors is copper loss plus mechanical power at the shafts
+    assert e.supply - quiescent == pytest.approx(e.copper + e.shaft, rel=1e-9)
+    # mechanical: work at the joints went into the arm's energy and friction
+    assert e.joint == pytest.approx((ke1 + pe1) - (ke0 + pe0) + e.friction, abs=1e-6 * e.supply)
+    # the gearbox took (1 − η) of the shaft power while driving
+    assert e.copper > 0 and e.shaft != 0
+
+
+def test_analyzer_within_its_accuracy(robot: Robot) -> None:
+    rig = scripted_move(robot)
+    readings = rig.analyzer.readings
+    assert len(readings) == round(rig.tick / rig.config.rate_hz / rig.config.analyzer.update_interval_s)
+    measured = readings[-1].energy_j
+    allowed = sum(0.0005 * abs(r.power_w) + 0.001 * r.power_range_w for r in readings) * 0.05
+    true = rig.energy.supply * readings[-1].time_s / (rig.tick / rig.config.rate_hz)
+    assert abs(measured - true) <= allowed, (measured, true, allowed)
+    assert readings[-1].energy_pos_j >= measured and readings[-1].energy_neg_j <= 0
+
+
+def equal_time_path(robot: Robot) -> np.ndarray:
+    grid = Grid.for_robot(robot, "1")
+    costs = power_map(robot, grid)
+    start, goal = grid.index_of(("0", "0"), "s"), grid.index_of(("90", "0"), "g")
+    result = plan(costs, grid, start, goal, "equal-time", velocity_limit_rad_s=robot.limits.velocity_rad_s)
+    return np.radians(result.path_deg)
+
+
+def test_tracks_the_equal_time_path_over_the_link(robot: Robot) -> None:
+    bench = Bench(robot)
+    try:
+        bench.host.connect()
+        bench.host.enable()
+        t, q, qd = smoothed_trajectory(equal_time_path(robot), robot.limits.velocity_rad_s, 1000)
+        assert np.max(np.abs(qd)) <= robot.limits.velocity_rad_s + 1e-9
+        first = bench.stream(t, q, qd, every=10)
+        end = first + round(t[-1] * 1000)
+        bench.host.wait_until(lambda: bench.rig.tick > end + 50, timeout=10.0)  # within the watchdog's 100
+        assert bench.host.stop().state is DeviceState.HOLDING
+        for _ in range(300):
+            bench.tick()
+        worst = tracking_error(bench.truth, first, t, q, 1000)
+        print(f"max tracking error {worst:.5f} rad ({math.degrees(worst):.3f}°)")
+        assert worst < math.radians(1.0)
+        final = bench.rig.state
+        assert abs(final[1] - math.radians(90)) < math.radians(0.2) and abs(final[2]) < math.radians(0.2)
+        assert bench.rig.endpoint is not None and bench.rig.endpoint.applied == bench.host.submitted
+    finally:
+        bench.close()
+
+
+def test_watchdog_decelerates_and_holds_against_gravity(robot: Robot) -> None:
+    bench = Bench(robot)
+    try:
+        bench.host.connect()
+        bench.host.enable()
+        # a steady motion of the shoulder that simply stops arriving
+        for k in range(30):
+            bench.host.submit(bench.rig.tick + 20 + 10 * k, (0.0, 0.02 * k, 0.0), (0.0, 2.0, 0.0), (0.0,) * 3)
+        bench.host.wait_until(lambda: bench.host.acked == 30, timeout=5.0)
+        for _ in range(1500):
+            bench.tick()
+        ep = bench.rig.endpoint
+        assert ep is not None and ep.state is DeviceState.FAULT and ep.faults == 1 << FaultCode.WATCHDOG
+        still = bench.truth[-1]
+        assert abs(still[4]) < 1e-3 and abs(still[5]) < 1e-3  # at rest
+        drift = abs(bench.truth[-1][1] - bench.truth[-500][1])
+        assert drift < 1e-3  # held, not sagging under gravity
+    finally:
+        bench.close()
+
+
+def test_setpoints_beyond_limits_are_refused(robot: Robot) -> None:
+    rig = Rig(robot, None)
+    ok = Setpoint(0, 0, (0.0, 1.0, 0.5), (0.0, 2.0, 0.0), (0.0,) * 3)
+    assert rig._validate(ok) is None
+    assert (
+        rig._validate(Setpoint(0, 0, (0.0, math.radians(181), 0.0), (0.0,) * 3, (0.0,) * 3))
+        is FaultCode.POSITION_LIMIT
+    )
+    assert rig._validate(Setpoint(0, 0, (0.0, -0.1, 0.0), (0.0,) * 3, (0.0,) * 3)) is FaultCode.POSITION_LIMIT
+    assert (
+        rig._validate(Setpoint(0, 0, (0.0, 1.0, 0.0), (0.0, 3.0, 0.0), (0.0,) * 3))
+        is FaultCode.VELOCITY_LIMIT
+    )
+
+
+def test_realtime_mode_reports_plausible_statistics(robot: Robot) -> None:
+    rig = Rig(robot, None)
+    rig.enable()
+    stats = run_realtime(rig, 0.2)
+    assert stats.ticks == 200 and rig.tick == 200
+    assert 0.0 <= stats.p50 <= stats.p99 <= stats.max < 1.0
+    assert stats.overruns <= stats.ticks
