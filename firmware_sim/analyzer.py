@@ -96,24 +96,40 @@ class PowerAnalyzer:
 
     def sample(self, voltage: float, current: float) -> Reading | None:
         """Take one sample; returns the reading when an update interval completes."""
+        readings = self.sample_block(voltage, (current,))
+        return readings[-1] if readings else None
+
+    def sample_block(self, voltage: float, currents: tuple[float, ...]) -> list[Reading]:
+        """Samples at a constant supply voltage, one per current; the readings they completed."""
+        out: list[Reading] = []
         u = self._quantise(voltage, self.voltage_range)
-        i = self._quantise(current, self.current_range)
-        gain, offset = self._calibration()
-        p = u * i * (1.0 + gain) + offset
-        self._sum += p
-        self._peak_u = max(self._peak_u, abs(voltage))
-        self._peak_i = max(self._peak_i, abs(current))
-        e = p * self.dt
-        self.energy += e
-        if e >= 0:
-            self.energy_pos += e
-        else:
-            self.energy_neg += e
-        self._n += 1
-        self._time += self.dt
-        if self._n < self.samples_per_update:
-            return None
-        return self._publish()
+        peak_u = abs(voltage)
+        for current in currents:
+            i_range = self.current_range
+            step = 1.4 * i_range / 32768
+            span = 32767 * step
+            i = round(current / step) * step
+            i = span if i > span else -span if i < -span else i
+            gain, offset = self._errors.get((self.voltage_range, i_range)) or self._calibration()
+            p = u * i * (1.0 + gain) + offset
+            self._sum += p
+            if peak_u > self._peak_u:
+                self._peak_u = peak_u
+            a = abs(current)
+            if a > self._peak_i:
+                self._peak_i = a
+            e = p * self.dt
+            self.energy += e
+            if e >= 0:
+                self.energy_pos += e
+            else:
+                self.energy_neg += e
+            self._n += 1
+            self._time += self.dt
+            if self._n >= self.samples_per_update:
+                out.append(self._publish())
+                u = self._quantise(voltage, self.voltage_range)
+        return out
 
     def _publish(self) -> Reading:
         over = self._peak_u > 1.4 * self.voltage_range or self._peak_i > 1.4 * self.current_range

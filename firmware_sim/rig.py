@@ -175,12 +175,9 @@ class Rig:
         energy.shaft += e[2]
         energy.joint += e[3]
         energy.friction += e[4]
-        supply_v, analyzer = self.actuator.supply_v, self.analyzer
-        for current in result.supply_currents:
-            reading = analyzer.sample(supply_v, current)
-            if reading is not None:
-                self.last_reading = reading
-                self._publish(reading)
+        for reading in self.analyzer.sample_block(self.actuator.supply_v, result.supply_currents):
+            self.last_reading = reading
+            self._publish(reading)
 
     # --- main loop ---------------------------------------------------------------------------------
 

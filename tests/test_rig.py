@@ -76,11 +76,24 @@ def test_analyzer_within_its_accuracy(robot: Robot) -> None:
     rig = scripted_move(robot)
     readings = rig.analyzer.readings
     assert len(readings) == round(rig.tick / rig.config.rate_hz / rig.config.analyzer.update_interval_s)
-    measured = readings[-1].energy_j
-    allowed = sum(0.0005 * abs(r.power_w) + 0.001 * r.power_range_w for r in readings) * 0.05
-    true = rig.energy.supply * readings[-1].time_s / (rig.tick / rig.config.rate_hz)
-    assert abs(measured - true) <= allowed, (measured, true, allowed)
-    assert readings[-1].energy_pos_j >= measured and readings[-1].energy_neg_j <= 0
+    assert_analyzer_agrees(rig)
+    assert readings[-1].energy_pos_j >= readings[-1].energy_j and readings[-1].energy_neg_j <= 0
+
+
+def test_analyzer_ranges_and_over_range() -> None:
+    from firmware_sim.analyzer import AnalyzerConfig, PowerAnalyzer
+
+    meter = PowerAnalyzer(AnalyzerConfig(sample_rate_hz=1000, update_interval_s=0.01, current_range=0.05))
+    out = [meter.sample(5.0, 0.2) for _ in range(10)]  # 0.2 A on the 50 mA range: 400%
+    first = out[-1]
+    assert first is not None and first.over_range and meter.current_range == 0.1  # one range up
+    for _ in range(30):
+        meter.sample(5.0, 0.2)
+    assert meter.current_range == 0.2 and not meter.readings[-1].over_range  # settled: 0.2 A ≤ 110%
+    for _ in range(100):
+        meter.sample(5.0, 0.001)  # tiny current: ranges back down
+    assert meter.current_range <= 0.01
+    assert meter.readings[-1].power_w == pytest.approx(0.005, abs=meter.accuracy(0.005) + 1e-4)
 
 
 def equal_time_path(robot: Robot) -> np.ndarray:
@@ -110,8 +123,20 @@ def test_tracks_the_equal_time_path_over_the_link(robot: Robot) -> None:
         final = bench.rig.state
         assert abs(final[1] - math.radians(90)) < math.radians(0.2) and abs(final[2]) < math.radians(0.2)
         assert bench.rig.endpoint is not None and bench.rig.endpoint.applied == bench.host.submitted
+        assert_analyzer_agrees(bench.rig)
     finally:
         bench.close()
+
+
+def assert_analyzer_agrees(rig: Rig) -> None:
+    """The analyzer's WP against the plant's own integral of supply power, within ±(0.05% of
+    reading + 0.1% of range) summed over its update intervals."""
+    readings = rig.analyzer.readings
+    interval = rig.config.analyzer.update_interval_s
+    measured_s = readings[-1].time_s
+    allowed = sum(0.0005 * abs(r.power_w) + 0.001 * r.power_range_w for r in readings) * interval
+    true = rig.energy.supply * measured_s / (rig.tick / rig.config.rate_hz)  # the same span of time
+    assert abs(readings[-1].energy_j - true) <= allowed, (readings[-1].energy_j, true, allowed)
 
 
 def test_watchdog_decelerates_and_holds_against_gravity(robot: Robot) -> None:
