@@ -30,6 +30,7 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/bench_planner.py
 	$(BIN)/python bench/bench_protocol.py
+	$(BIN)/python bench/bench_firmware.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info host/planning/*.so firmware_sim/*.so
