@@ -1,0 +1,130 @@
+"""Trajectories from grid paths: time under the velocity and acceleration limits, corners smoothed.
+
+A grid path is first timed as the paper's assumptions 1–2 say: every move, axial or diagonal, at
+the joint velocity limit (assumption 1: constant speed between nodes). Its velocity, sampled at the
+trajectory's rate, is then passed through two moving-average (FIR) filters, and positions are its
+running integral (the construction of Biagiotti & Melchiorri's FIR trajectory generators):
+
+- a box filter of T₁ ≥ 2·v_max / a_max: the largest velocity jump of a grid path is a reversal,
+  2·v_max (Fig. 8a's corner at (45°, 45°)), so after it |q̈| ≤ a_max;
+- a second box of T₂ (default T₁/4), which makes the acceleration continuous (limited jerk).
+
+Averaging never raises a maximum, so |q̇| ≤ v_max and |q̈| ≤ a_max hold by construction, and
+:func:`from_path` checks them on the samples (common blend-based generators overshoot; this one
+cannot, and the check proves it). The filters round the corners as Fig. 8b shows, start and end at
+rest with zero acceleration, and preserve the end point exactly (a box filter preserves the
+integral). The result lasts the grid path's duration plus T₁ + T₂.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Trajectory", "TrajectoryError", "from_path"]
+
+
+class TrajectoryError(ValueError):
+    """Limits that cannot be met or a malformed path."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Trajectory:
+    """Samples at ``rate_hz``: times (s), positions (rad), velocities (rad/s), accelerations (rad/s²),
+    each ``(n, joints)``; and the limits it was built under."""
+
+    rate_hz: float
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    velocity_limit: float
+    acceleration_limit: float
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1])
+
+    def sample(self, every: int) -> Trajectory:
+        """Every ``every``-th sample (and the last one): the stream at a lower rate."""
+        index = np.arange(0, len(self.t), every)
+        if index[-1] != len(self.t) - 1:
+            index = np.append(index, len(self.t) - 1)
+        return Trajectory(
+            self.rate_hz / every,
+            self.t[index],
+            self.q[index],
+            self.qd[index],
+            self.qdd[index],
+            self.velocity_limit,
+            self.acceleration_limit,
+        )
+
+
+def _box(signal: np.ndarray, width: int) -> np.ndarray:
+    """Moving average of ``width`` samples over each column (full convolution: the output is
+    ``width − 1`` samples longer and starts and ends at zero)."""
+    if width <= 1:
+        return signal.copy()
+    kernel = np.full(width, 1.0 / width)
+    return np.stack([np.convolve(signal[:, j], kernel) for j in range(signal.shape[1])], axis=1)
+
+
+def from_path(
+    path_rad: np.ndarray,
+    *,
+    velocity_limit: float,
+    acceleration_limit: float,
+    rate_hz: float = 1000.0,
+    jerk_fraction: float = 0.25,
+) -> Trajectory:
+    """The smoothed trajectory of a grid path (``(n, joints)`` radians, 8-connected steps).
+
+    Raises :class:`TrajectoryError` for non-positive limits or a path whose steps are uneven.
+    """
+    path = np.asarray(path_rad, dtype=np.float64)
+    if path.ndim != 2 or len(path) < 1:
+        raise TrajectoryError("path must be an (n, joints) array with n ≥ 1")
+    if not (velocity_limit > 0 and acceleration_limit > 0 and rate_hz > 0):
+        raise TrajectoryError("velocity limit, acceleration limit and rate must be positive")
+    if not 0 <= jerk_fraction <= 1:
+        raise TrajectoryError("jerk_fraction must be in [0, 1]")
+    joints = path.shape[1]
+    steps = np.max(np.abs(np.diff(path, axis=0)), axis=1) if len(path) > 1 else np.zeros(0)
+    if len(steps) and np.ptp(steps) > 1e-9 * max(1.0, float(np.max(steps))):
+        raise TrajectoryError("grid path steps are not all the same size")
+    move_s = float(steps[0]) / velocity_limit if len(steps) else 0.0
+    n_path = math.ceil(round(move_s * (len(path) - 1) * rate_hz, 9))
+    knots = np.arange(len(path)) * move_s
+    times = np.arange(n_path + 1) / rate_hz
+    q_lin = np.stack([np.interp(times, knots, path[:, j]) for j in range(joints)], axis=1)
+    v = np.diff(q_lin, axis=0) * rate_hz  # mean velocity over each sample interval: |v| ≤ v_max
+    w1 = max(1, math.ceil(round(2 * velocity_limit / acceleration_limit * rate_hz, 9)))
+    w2 = max(1, round(w1 * jerk_fraction))
+    zero = np.zeros((1, joints))
+    # interval velocities, at rest one interval before and after
+    vi = np.vstack([zero, _box(_box(v, w1), w2), zero]) if len(v) else np.vstack([zero, zero])
+    q = path[0] + np.vstack([zero, np.cumsum(vi, axis=0) / rate_hz])
+    q[-1] = path[-1]  # the integral lands there up to rounding: make it exact
+    padded = np.vstack([zero, vi])  # padded[k] is the interval before sample k, padded[k+1] the one after
+    qd = 0.5 * (padded[:-1] + padded[1:]) if len(padded) > 1 else zero
+    qd = np.vstack([qd, zero])
+    qdd = np.vstack([np.diff(padded, axis=0) * rate_hz, zero])
+    t = np.arange(len(q)) / rate_hz
+    traj = Trajectory(rate_hz, t, q, qd, qdd, velocity_limit, acceleration_limit)
+    _check(traj)
+    return traj
+
+
+def _check(traj: Trajectory) -> None:
+    tolerance = 1e-9
+    if np.max(np.abs(traj.qd), initial=0.0) > traj.velocity_limit * (1 + tolerance):
+        raise TrajectoryError(f"velocity {np.max(np.abs(traj.qd)):.6g} exceeds {traj.velocity_limit:g} rad/s")
+    if np.max(np.abs(traj.qdd), initial=0.0) > traj.acceleration_limit * (1 + tolerance):
+        raise TrajectoryError(
+            f"acceleration {np.max(np.abs(traj.qdd)):.6g} exceeds {traj.acceleration_limit:g}"
+        )
+    if np.any(traj.qd[0] != 0) or np.any(traj.qd[-1] != 0) or np.any(traj.qdd[-1] != 0):
+        raise TrajectoryError("trajectory does not start and end at rest")
