@@ -10,13 +10,13 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from host.cli import plan
+from host.cli import plan, replay, run
 from host.errors import HostError
 from protocol.errors import ProtocolError
 
 __all__ = ["build_parser", "main"]
 
-SUBCOMMANDS = (plan,)
+SUBCOMMANDS = (plan, run, replay)
 
 
 class CliError(Exception):

@@ -1,0 +1,292 @@
+"""``armhost run``: plan, generate the trajectory, stream it to a virtual controller, report energy.
+
+This module is the one place where the host starts a simulated device for the user: by default an
+in-process controller (firmware_sim's rig) on a python-can ``virtual`` bus, in lockstep — the
+simulation advances while the host waits, so a run is deterministic and faster than real time.
+``--transport serial`` runs the same over the serial framing on a pty pair.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+
+from host.cli.common import point_deg, step_deg
+from host.cli.plan import _index
+from host.grid import Grid
+from host.planning import METHODS, PlanResult, plan
+from host.powermap import power_map
+from host.streaming import PathSamples, PathSummary, stream, summarize
+from host.trajectory import Trajectory, from_path
+from protocol.robot import Robot, load_robot
+from protocol.session import HostClient
+from protocol.transport.base import Transport
+
+__all__ = ["RunResult", "add_parser", "run", "run_paths"]
+
+_channels = itertools.count()
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    parser = sub.add_parser(
+        "run",
+        help="stream a planned path to the virtual controller and measure its energy",
+        description=(
+            "Plan START → GOAL, turn the path into a trajectory under the velocity limit and "
+            "--acceleration-limit (corners smoothed), stream it over the protocol to a virtual controller "
+            "(fixed-point CTC firmware, motors, arm, power analyzer) and report, per path, the supply "
+            "energy the analyzer measured, the copper loss from telemetered currents, the duration and the "
+            "maximum tracking error; with --compare, the saving against the other paths."
+        ),
+    )
+    parser.add_argument("--start", type=point_deg, required=True, metavar="θ1,θ2", help="start pose, degrees")
+    parser.add_argument("--goal", type=point_deg, required=True, metavar="θ1,θ2", help="goal pose, degrees")
+    parser.add_argument("--method", choices=list(METHODS), default="exact", help="planner (default: exact)")
+    parser.add_argument(
+        "--compare",
+        choices=list(METHODS),
+        action="append",
+        default=[],
+        metavar="METHOD",
+        help="also run METHOD's path and compare (repeatable), e.g. --compare linear",
+    )
+    parser.add_argument("--step", type=step_deg, default=None, metavar="DEG", help="grid step (default: 1)")
+    parser.add_argument("--robot", metavar="FILE", default=None, help="robot description TOML")
+    parser.add_argument(
+        "--acceleration-limit",
+        type=float,
+        default=20.0,
+        metavar="RAD_S2",
+        help="joint acceleration limit of the trajectory, rad/s² (default: 20)",
+    )
+    parser.add_argument(
+        "--stream-rate",
+        type=int,
+        default=100,
+        metavar="HZ",
+        help="setpoints per second; the firmware interpolates (default: 100)",
+    )
+    parser.add_argument(
+        "--transport",
+        choices=("can", "serial"),
+        default="can",
+        help="link to the in-process controller: python-can virtual bus or serial on a pty",
+    )
+    parser.add_argument("--record", metavar="FILE.rrd", default=None, help="write a Rerun recording")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    parser.set_defaults(func=run)
+
+
+@dataclass
+class RunResult:
+    robot: Robot
+    grid: Grid
+    costs: np.ndarray
+    plans: list[PlanResult]
+    trajectories: list[Trajectory]
+    samples: list[PathSamples]
+    summaries: list[PathSummary]
+    wall_s: float
+    simulated_s: float
+    settings: dict[str, object]
+
+
+@contextmanager
+def virtual_controller(
+    robot: Robot, start_deg: tuple[float, float], transport: str
+) -> Iterator[tuple[Transport, Callable[[], None], Callable[[], float]]]:
+    """An in-process controller at rest at ``start_deg``: yields (host link, one-tick step, sim clock)."""
+    from firmware_sim.rig import Rig, RigConfig  # the simulator: imported only where it is started
+    from protocol.transport import CanTransport, SerialTransport
+    from protocol.transport.pty import PtyPort
+
+    config = RigConfig(initial_deg=(0.0, start_deg[0], start_deg[1]), telemetry_ticks=5)
+    if transport == "can":
+        channel = f"armhost-{os.getpid()}-{next(_channels)}"
+        device_link: Transport = CanTransport.open(channel=channel)
+        host_link: Transport = CanTransport.open(channel=channel)
+    else:
+        pty = PtyPort()
+        device_link = SerialTransport(pty)
+        host_link = SerialTransport.open(url=pty.slave_path)
+    rig = Rig(robot, device_link, config)
+    rig.log_digest = False
+    try:
+        yield host_link, rig.step, lambda: rig.tick / config.rate_hz
+    finally:
+        host_link.close()
+        device_link.close()
+
+
+def run_paths(
+    robot: Robot,
+    grid: Grid,
+    start: tuple[int, int],
+    goal: tuple[int, int],
+    methods: list[str],
+    *,
+    acceleration_limit: float,
+    stream_rate: int,
+    transport: str = "can",
+    progress: Callable[[str, float], None] | None = None,
+) -> RunResult:
+    """Plan, generate and stream each method's path; the summaries and everything recorded."""
+    began = time.perf_counter()
+    costs = power_map(robot, grid)
+    vmax = robot.limits.velocity_rad_s
+    plans, trajectories, samples = [], [], []
+    simulated = 0.0
+    for method in methods:
+        result = plan(costs, grid, start, goal, method, velocity_limit_rad_s=vmax)
+        traj = from_path(
+            np.radians(result.path_deg), velocity_limit=vmax, acceleration_limit=acceleration_limit
+        )
+        start_deg = (float(result.path_deg[0, 0]), float(result.path_deg[0, 1]))
+        with virtual_controller(robot, start_deg, transport) as (link, step, clock):
+            client = HostClient(
+                link, clock=clock, idle=step, reply_timeout=0.05, retries=20, device_timeout=2.0
+            )
+            client.connect()
+            client.enable()
+            every = max(1, round(traj.rate_hz / stream_rate))
+            report = (lambda f, m=method: progress(m, f)) if progress else None
+            samples.append(
+                stream(
+                    client,
+                    traj,
+                    method=method,
+                    resistance_ohm=robot.actuator.resistance_ohm,
+                    every=every,
+                    progress=report,
+                )
+            )
+            simulated += clock()
+        plans.append(result)
+        trajectories.append(traj)
+    summaries = [summarize(s) for s in samples]
+    settings: dict[str, object] = {
+        "velocity_limit_rad_s": vmax,
+        "acceleration_limit_rad_s2": acceleration_limit,
+        "stream_rate_hz": stream_rate,
+        "transport": transport,
+    }
+    wall = time.perf_counter() - began
+    return RunResult(robot, grid, costs, plans, trajectories, samples, summaries, wall, simulated, settings)
+
+
+def run(args: argparse.Namespace) -> int:
+    robot = load_robot(args.robot)
+    grid = Grid.for_robot(robot, args.step)
+    start = _index(robot, grid, args.start, "--start")
+    goal = _index(robot, grid, args.goal, "--goal")
+    if not args.acceleration_limit > 0:
+        raise ValueError("--acceleration-limit: must be positive")
+    if not 1 <= args.stream_rate <= 1000:
+        raise ValueError("--stream-rate: must be 1..1000 Hz")
+    methods = [args.method] + [m for m in args.compare if m != args.method]
+    tty = sys.stderr.isatty() and not args.json
+
+    def progress(method: str, fraction: float) -> None:
+        bar = "#" * round(fraction * 30)
+        print(f"\rstreaming {method:<10} [{bar:<30}] {fraction:4.0%}", end="", file=sys.stderr, flush=True)
+
+    result = run_paths(
+        robot,
+        grid,
+        start,
+        goal,
+        methods,
+        acceleration_limit=args.acceleration_limit,
+        stream_rate=args.stream_rate,
+        transport=args.transport,
+        progress=progress if tty else None,
+    )
+    if tty:
+        print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
+    if args.record:
+        from host.recording import record  # rerun-sdk: imported only when recording
+
+        record(args.record, result)
+    payload = to_json(result, args)
+    if args.json:
+        print(json.dumps(payload))
+    else:
+        print(render(result, args))
+    return 0
+
+
+def saving_pct(summaries: list[PathSummary], baseline: str = "linear") -> float | None:
+    """Supply-energy saving of the first path against ``baseline`` (percent), if both ran."""
+    by = {s.method: s for s in summaries}
+    main = summaries[0].method
+    if baseline not in by or main == baseline:
+        return None
+    return 100.0 * (1.0 - by[main].energy_j / by[baseline].energy_j)
+
+
+def paths_json(
+    summaries: list[PathSummary], moves: list[int], grid_costs: list[float]
+) -> list[dict[str, object]]:
+    return [
+        {**s.to_json(), "moves": m, "grid_cost": c}
+        for s, m, c in zip(summaries, moves, grid_costs, strict=True)
+    ]
+
+
+def paths_table(summaries: list[PathSummary], moves: list[int]) -> list[str]:
+    lines = [
+        f"{'path':<11}{'moves':>6}{'duration':>10}{'supply energy':>15}{'copper loss':>13}{'max error':>11}"
+    ]
+    for s, m in zip(summaries, moves, strict=True):
+        lines.append(
+            f"{s.method:<11}{m:>6}{s.duration_s:>9.3f}s{s.energy_j:>13.4f} J{s.copper_loss_j:>11.4f} J"
+            f"{np.degrees(s.max_tracking_error_rad):>10.3f}°"
+        )
+    saving = saving_pct(summaries)
+    if saving is not None:
+        lines.append(
+            f"saving of {summaries[0].method} against linear: {saving:.1f}% of the supply energy "
+            "(each path over its own window: its duration plus 0.2 s of holding)"
+        )
+    return lines
+
+
+def to_json(result: RunResult, args: argparse.Namespace) -> dict[str, object]:
+    return {
+        "start_deg": [float(v) for v in result.plans[0].path_deg[0]],
+        "goal_deg": [float(v) for v in result.plans[0].path_deg[-1]],
+        **result.settings,
+        "paths": paths_json(
+            result.summaries, [p.moves for p in result.plans], [p.cost for p in result.plans]
+        ),
+        "saving_pct": saving_pct(result.summaries),
+        "wall_s": result.wall_s,
+        "simulated_s": result.simulated_s,
+        "real_time_factor": result.simulated_s / result.wall_s if result.wall_s > 0 else None,
+        "record": args.record,
+    }
+
+
+def render(result: RunResult, args: argparse.Namespace) -> str:
+    p0 = result.plans[0].path_deg
+    link = "CAN (virtual bus)" if args.transport == "can" else "serial (pty)"
+    lines = [
+        f"({p0[0, 0]:g}°, {p0[0, 1]:g}°) → ({p0[-1, 0]:g}°, {p0[-1, 1]:g}°), velocity ≤ "
+        f"{result.robot.limits.velocity_rad_s:g} rad/s, acceleration ≤ {args.acceleration_limit:g} rad/s², "
+        f"{args.stream_rate} setpoints/s over {link}",
+        *paths_table(result.summaries, [p.moves for p in result.plans]),
+        f"{result.simulated_s:.2f} s simulated in {result.wall_s:.2f} s "
+        f"({result.simulated_s / result.wall_s:.0f}× real time)",
+    ]
+    if args.record:
+        lines.append(f"recording: {args.record}")
+    return "\n".join(lines)

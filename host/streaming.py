@@ -1,0 +1,192 @@
+"""Streaming a trajectory to a controller and summarising what came back.
+
+:func:`stream` drives a connected :class:`~protocol.session.HostClient`: it schedules the
+trajectory's samples at device ticks, lets flow control pace them, collects telemetry and power
+analyzer readings, and stops the arm at the end. :func:`summarize` turns the collected samples into
+the per-path figures; ``armhost run`` prints them and ``armhost replay`` recomputes them with the
+same function from a recording, so the two agree exactly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from host.errors import HostError
+from host.trajectory import Trajectory
+from protocol.messages import AnalyzerReading, Message, Telemetry
+from protocol.session import HostClient
+
+__all__ = ["PathSamples", "PathSummary", "StreamError", "stream", "summarize"]
+
+
+class StreamError(HostError):
+    """The stream could not be completed (the device stopped answering or reported a fault)."""
+
+
+@dataclass
+class PathSamples:
+    """Everything a run of one path leaves behind, in plain arrays (what a recording stores)."""
+
+    method: str
+    rate_hz: float  # device control rate
+    start_tick: int
+    end_tick: int  # the trajectory's last sample
+    window_end_tick: int  # end plus the settling time: the energy window is [start, window_end]
+    resistance_ohm: float
+    planned_t: np.ndarray
+    planned_q: np.ndarray  # (n, 3) rad
+    telemetry_tick: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    position: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    current: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    supply_power: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    reading_tick: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    reading_power: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    reading_energy: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    submitted: int = 0
+    applied: int = 0
+    retransmissions: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class PathSummary:
+    method: str
+    energy_j: float  # supply energy over the window, from the power analyzer
+    copper_loss_j: float  # Σ i²R over the window, from the telemetered currents
+    duration_s: float  # the trajectory
+    window_s: float
+    max_tracking_error_rad: float
+    setpoints: int
+    applied: int
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "method": self.method,
+            "energy_j": self.energy_j,
+            "copper_loss_j": self.copper_loss_j,
+            "duration_s": self.duration_s,
+            "window_s": self.window_s,
+            "max_tracking_error_rad": self.max_tracking_error_rad,
+            "setpoints": self.setpoints,
+            "applied": self.applied,
+        }
+
+
+def summarize(s: PathSamples) -> PathSummary:
+    """The figures of one path from its samples (a pure function of them)."""
+    if len(s.reading_tick) < 2 or len(s.telemetry_tick) < 2:
+        raise StreamError(f"{s.method}: too few telemetry or analyzer samples to summarise")
+    # energy: the analyzer's integral between the readings that bracket the window
+    first = int(np.searchsorted(s.reading_tick, s.start_tick, side="right")) - 1
+    last = int(np.searchsorted(s.reading_tick, s.window_end_tick, side="left"))
+    first = max(first, 0)
+    last = min(last, len(s.reading_tick) - 1)
+    energy = float(s.reading_energy[last] - s.reading_energy[first])
+    window_s = float(s.reading_tick[last] - s.reading_tick[first]) / s.rate_hz
+    # copper loss: telemetered currents, rectangle rule at the telemetry period
+    inside = (s.telemetry_tick >= s.reading_tick[first]) & (s.telemetry_tick < s.reading_tick[last])
+    period = float(np.median(np.diff(s.telemetry_tick))) / s.rate_hz
+    copper = float(np.sum(s.current[inside] ** 2) * s.resistance_ohm * period)
+    # tracking: telemetered positions against the plan at the same ticks, while the plan runs
+    moving = (s.telemetry_tick >= s.start_tick) & (s.telemetry_tick <= s.end_tick)
+    t = (s.telemetry_tick[moving] - s.start_tick) / s.rate_hz
+    planned = np.stack([np.interp(t, s.planned_t, s.planned_q[:, j]) for j in range(3)], axis=1)
+    error = float(np.max(np.abs(s.position[moving] - planned))) if len(t) else 0.0
+    return PathSummary(
+        s.method, energy, copper, float(s.planned_t[-1]), window_s, error, s.submitted, s.applied
+    )
+
+
+def stream(
+    client: HostClient,
+    trajectory: Trajectory,
+    *,
+    method: str,
+    resistance_ohm: float,
+    every: int = 10,
+    lead_s: float = 0.05,
+    settle_s: float = 0.2,
+    timeout_s: float = 60.0,
+    progress: Callable[[float], None] | None = None,
+) -> PathSamples:
+    """Stream ``trajectory`` (2 joints: θ1, θ2; θ0 held at 0) to a connected, enabled device.
+
+    ``every``: one setpoint per ``every`` trajectory samples (the device interpolates).
+    Raises :class:`StreamError` if the device faults or falls silent.
+    """
+    info = client.info
+    if info is None:
+        raise StreamError("not connected")
+    rate = float(info.control_rate_hz)
+    telemetry: list[Telemetry] = []
+    readings: list[AnalyzerReading] = []
+    device_tick = [-1]
+
+    def collect(message: Message) -> None:
+        if isinstance(message, Telemetry):
+            telemetry.append(message)
+            device_tick[0] = message.tick
+        elif isinstance(message, AnalyzerReading):
+            readings.append(message)
+
+    client.on_message = collect
+    try:
+        client.wait_until(lambda: device_tick[0] >= 0, timeout=2.0)
+        start = device_tick[0] + round(lead_s * rate)
+        samples = trajectory.sample(every)
+        scale = rate / trajectory.rate_hz * every
+        zero = (0.0, 0.0, 0.0)
+        for k in range(len(samples.t)):
+            q, qd = samples.q[k], samples.qd[k]
+            client.submit(
+                start + round(k * scale),
+                (0.0, float(q[0]), float(q[1])),
+                (0.0, float(qd[0]), float(qd[1])),
+                zero,
+            )
+        end = start + round(trajectory.duration_s * rate)
+        window_end = end + round(settle_s * rate)
+        total = max(1, window_end - start)
+
+        def reached(tick: int) -> Callable[[], bool]:
+            def check() -> bool:
+                if progress is not None and device_tick[0] >= 0:
+                    progress(min(1.0, max(0.0, (device_tick[0] - start) / total)))
+                return client.acked >= client.submitted and device_tick[0] >= tick
+
+            return check
+
+        # stream to the end, then stop well within the watchdog, then keep measuring while it holds
+        client.wait_until(reached(end + round(0.01 * rate)), timeout=timeout_s)
+        applied = client.applied
+        client.stop()
+        client.wait_until(reached(window_end + round(0.06 * rate)), timeout=timeout_s)
+    except Exception as exc:
+        raise StreamError(f"{method}: streaming failed: {exc}") from exc
+    finally:
+        client.on_message = None
+    tq = np.array([m.tick for m in telemetry], dtype=np.int64)
+    return PathSamples(
+        method=method,
+        rate_hz=rate,
+        start_tick=start,
+        end_tick=end,
+        window_end_tick=window_end,
+        resistance_ohm=resistance_ohm,
+        planned_t=trajectory.t.copy(),
+        planned_q=np.column_stack([np.zeros(len(trajectory.t)), trajectory.q]),
+        telemetry_tick=tq,
+        position=np.array([m.position for m in telemetry], dtype=np.float64).reshape(-1, 3),
+        velocity=np.array([m.velocity for m in telemetry], dtype=np.float64).reshape(-1, 3),
+        current=np.array([m.current for m in telemetry], dtype=np.float64).reshape(-1, 3),
+        supply_power=np.array([m.supply_power for m in telemetry], dtype=np.float64),
+        reading_tick=np.array([m.tick for m in readings], dtype=np.int64),
+        reading_power=np.array([m.power for m in readings], dtype=np.float64),
+        reading_energy=np.array([m.energy for m in readings], dtype=np.float64),
+        submitted=client.submitted,
+        applied=applied,
+        retransmissions=client.retransmissions,
+    )

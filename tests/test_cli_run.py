@@ -1,0 +1,140 @@
+"""End to end: ``armhost run`` over the virtual bus and over a pty, its recording and ``replay``."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware_sim.rig import Rig, RigConfig
+from host.cli import main
+from host.grid import Grid
+from host.planning import plan
+from host.powermap import power_map
+from host.streaming import stream, summarize
+from host.trajectory import from_path
+from protocol.robot import Robot
+from protocol.session import HostClient
+from protocol.transport import CanTransport
+
+MOVE = ["--start", "0,0", "--goal", "90,0", "--method", "equal-time", "--compare", "linear"]
+
+
+def run_json(capsys: pytest.CaptureFixture[str], *argv: str) -> dict[str, object]:
+    assert main(["run", *argv, "--json"]) == 0
+    return json.loads(capsys.readouterr().out)  # type: ignore[no-any-return]
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, object], Path]:
+    path = tmp_path_factory.mktemp("rec") / "run.rrd"
+    out = subprocess.run(
+        [sys.executable, "-m", "host", "run", *MOVE, "--record", str(path), "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(out.stdout), path
+
+
+def test_run_reports_every_path(recorded: tuple[dict[str, object], Path]) -> None:
+    doc, _ = recorded
+    paths = doc["paths"]
+    assert isinstance(paths, list) and [p["method"] for p in paths] == ["equal-time", "linear"]
+    for p in paths:
+        assert {"method", "energy_j", "copper_loss_j", "duration_s", "max_tracking_error_rad"} <= p.keys()
+        assert p["applied"] == p["setpoints"] > 90  # nothing streamed was lost
+        assert 0 < p["copper_loss_j"] < p["energy_j"]
+        assert p["max_tracking_error_rad"] < np.radians(1.0)
+        assert p["duration_s"] == pytest.approx(1.01, abs=0.002)  # equal durations: both 90 moves
+    assert isinstance(doc["saving_pct"], float)
+    assert doc["saving_pct"] == pytest.approx(100 * (1 - paths[0]["energy_j"] / paths[1]["energy_j"]))
+
+
+def test_same_figures_over_a_pty(
+    capsys: pytest.CaptureFixture[str], recorded: tuple[dict[str, object], Path]
+) -> None:
+    doc, _ = recorded
+    serial = run_json(capsys, *MOVE, "--transport", "serial")
+    assert serial["paths"] == doc["paths"]  # lockstep: the link does not change the simulation
+
+
+def test_replay_reproduces_the_run_exactly(
+    capsys: pytest.CaptureFixture[str], recorded: tuple[dict[str, object], Path]
+) -> None:
+    doc, path = recorded
+    assert main(["replay", str(path), "--json"]) == 0
+    replayed = json.loads(capsys.readouterr().out)
+    assert replayed["paths"] == doc["paths"] and replayed["saving_pct"] == doc["saving_pct"]
+
+
+def test_recording_passes_rerun_verify(recorded: tuple[dict[str, object], Path]) -> None:
+    _, path = recorded
+    rerun = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
+    if rerun is None:
+        pytest.skip("the rerun CLI is not installed")
+    out = subprocess.run([rerun, "rrd", "verify", str(path)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+
+
+def test_host_energy_is_the_analyzer_integral(robot: Robot) -> None:
+    """The energy the host reports equals the analyzer's WP over the window, which is within the
+    analyzer's stated accuracy of the plant's own supply integral."""
+    grid = Grid.for_robot(robot, "1")
+    result = plan(power_map(robot, grid), grid, (0, 180), (90, 180), "equal-time", velocity_limit_rad_s=2.1)
+    traj = from_path(np.radians(result.path_deg), velocity_limit=2.1, acceleration_limit=20.0)
+    device, host_link = CanTransport.open(channel="energy-check"), CanTransport.open(channel="energy-check")
+    rig = Rig(robot, device, RigConfig(telemetry_ticks=5))
+    supply_at: dict[int, float] = {}
+    step = rig.step
+
+    def tick() -> None:
+        step()
+        supply_at[rig.tick] = rig.energy.supply
+
+    client = HostClient(host_link, clock=lambda: rig.tick / 1000, idle=tick, reply_timeout=0.05, retries=20)
+    try:
+        client.connect()
+        client.enable()
+        samples = stream(client, traj, method="equal-time", resistance_ohm=robot.actuator.resistance_ohm)
+    finally:
+        host_link.close()
+        device.close()
+    summary = summarize(samples)
+    first = int(np.searchsorted(samples.reading_tick, samples.start_tick, side="right")) - 1
+    last = int(np.searchsorted(samples.reading_tick, samples.window_end_tick, side="left"))
+    assert summary.energy_j == samples.reading_energy[last] - samples.reading_energy[first]
+    # the reading of tick T covers the plant up to the end of tick T−1's hardware step
+    true = supply_at[int(samples.reading_tick[last])] - supply_at[int(samples.reading_tick[first])]
+    readings = rig.analyzer.readings
+    allowed = sum(0.0005 * abs(r.power_w) + 0.001 * r.power_range_w for r in readings) * 0.05 * 2
+    assert abs(summary.energy_j - true) <= allowed, (summary.energy_j, true, allowed)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--acceleration-limit", "0"], "--acceleration-limit"),
+        (["--stream-rate", "0"], "--stream-rate"),
+        (["--goal", "200,0"], "--goal"),
+    ],
+)
+def test_bad_run_arguments(capsys: pytest.CaptureFixture[str], argv: list[str], message: str) -> None:
+    base = ["--start", "0,0", "--goal", "90,0"]
+    if "--goal" in argv:
+        base = base[:2]
+    assert main(["run", *base, *argv]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err
+
+
+def test_replay_of_a_bad_file(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    bad = tmp_path / "bad.rrd"
+    bad.write_bytes(b"not a recording")
+    assert main(["replay", str(bad)]) == 1
+    assert capsys.readouterr().err.startswith("error: ")
