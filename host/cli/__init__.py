@@ -10,13 +10,13 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from host.cli import plan, replay, run
+from host.cli import plan, replay, reproduce, run
 from host.errors import HostError
 from protocol.errors import ProtocolError
 
 __all__ = ["build_parser", "main"]
 
-SUBCOMMANDS = (plan, run, replay)
+SUBCOMMANDS = (plan, run, replay, reproduce)
 
 
 class CliError(Exception):
