@@ -16,8 +16,7 @@ $(STAMP): pyproject.toml setup.py host/planning/_gridsearch.c firmware_sim/_hard
 	touch $@
 
 demo: $(STAMP)
-	$(BIN)/armhost plan --start 0,0 --goal 90,0 --method exact
-	$(BIN)/armhost plan --start 0,0 --goal 90,0 --method equal-time
+	$(BIN)/armhost run --start 0,0 --goal 90,0 --method equal-time --compare linear --record demo.rrd
 
 test: $(STAMP) lint
 	$(BIN)/python -m pytest

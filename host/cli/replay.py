@@ -42,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
                 {
                     "paths": paths_json(summaries, moves, costs),
                     "saving_pct": saving_pct(summaries),
+                    "copper_saving_pct": saving_pct(summaries, copper=True),
                     "settings": meta["settings"],
                     "file": args.file,
                 }

@@ -224,12 +224,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def saving_pct(summaries: list[PathSummary], baseline: str = "linear") -> float | None:
-    """Supply-energy saving of the first path against ``baseline`` (percent), if both ran."""
+def saving_pct(summaries: list[PathSummary], baseline: str = "linear", copper: bool = False) -> float | None:
+    """Saving of the first path against ``baseline`` (percent) in supply energy, or in copper loss."""
     by = {s.method: s for s in summaries}
     main = summaries[0].method
     if baseline not in by or main == baseline:
         return None
+    if copper:
+        return 100.0 * (1.0 - by[main].copper_loss_j / by[baseline].copper_loss_j)
     return 100.0 * (1.0 - by[main].energy_j / by[baseline].energy_j)
 
 
@@ -254,9 +256,10 @@ def paths_table(summaries: list[PathSummary], moves: list[int]) -> list[str]:
     saving = saving_pct(summaries)
     if saving is not None:
         lines.append(
-            f"saving of {summaries[0].method} against linear: {saving:.1f}% of the supply energy "
-            "(each path over its own window: its duration plus 0.2 s of holding)"
+            f"saving of {summaries[0].method} against linear: {saving:.1f}% of the supply energy, "
+            f"{saving_pct(summaries, copper=True):.1f}% of the copper loss"
         )
+        lines.append("(each path measured over its own window: its duration plus 0.2 s of holding)")
     return lines
 
 
@@ -269,6 +272,7 @@ def to_json(result: RunResult, args: argparse.Namespace) -> dict[str, object]:
             result.summaries, [p.moves for p in result.plans], [p.cost for p in result.plans]
         ),
         "saving_pct": saving_pct(result.summaries),
+        "copper_saving_pct": saving_pct(result.summaries, copper=True),
         "wall_s": result.wall_s,
         "simulated_s": result.simulated_s,
         "real_time_factor": result.simulated_s / result.wall_s if result.wall_s > 0 else None,
