@@ -121,7 +121,9 @@ def record(path: str | Path, result: RunResult) -> None:
     robot, grid = result.robot, result.grid
     # the map: rows θ1 (as image y), columns θ2 (x)
     w = result.costs
-    rec.log("map", rr.DepthImage(w / w.max(), colormap="viridis", meter=1.0), static=True)
+    rec.log(
+        "map", rr.DepthImage((w / w.max()).astype(np.float32), colormap="viridis", meter=1.0), static=True
+    )
     t1, t2 = grid.theta1_deg(), grid.theta2_deg()
 
     def pixels(deg: np.ndarray) -> np.ndarray:

@@ -55,5 +55,6 @@ def run(args: argparse.Namespace) -> int:
         viewer = shutil.which("rerun")
         if viewer is None:
             raise HostError("--viewer: the 'rerun' viewer is not on PATH (it comes with rerun-sdk)")
-        subprocess.Popen([viewer, args.file])
+        # the viewer also serves gRPC; keep it on loopback (its default is every interface)
+        subprocess.Popen([viewer, "--bind", "127.0.0.1", args.file])
     return 0
