@@ -1,1 +1,4 @@
-"""The virtual controller: fixed-point firmware and the simulated hardware it drives (issue 4)."""
+"""The virtual controller: fixed-point firmware and the simulated hardware it drives.
+
+``python -m firmware_sim serve`` runs it as a process behind a serial port or a CAN adapter.
+"""

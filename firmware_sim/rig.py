@@ -12,6 +12,10 @@ Time is an integer tick count (the control timer). Each tick:
    endpoint), hands new setpoints to the reference generator, and sends telemetry and analyzer
    readings.
 
+While the controller is disabled its outputs are off and the joints' holding brakes (spring-applied,
+released when the drive is enabled, as on industrial joints — an assumption of this model) hold the
+arm where it is; only the board draws from the supply.
+
 ``run(ticks)`` is lockstep: as fast as the host computer allows, bit-identical across runs.
 :func:`run_realtime` paces ticks by a clock (hybrid sleep/spin) and reports lateness and
 overruns; it never shifts the timeline — tick k is due at start + k·T whatever happened before.
@@ -50,7 +54,7 @@ from protocol.robot import Actuator, Robot
 from protocol.session import DeviceConfig, DeviceEndpoint
 from protocol.transport.base import Transport
 
-__all__ = ["Rig", "RigConfig", "TimingStats", "run_realtime"]
+__all__ = ["Pacer", "Rig", "RigConfig", "TimingStats", "run_realtime"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -167,6 +171,9 @@ class Rig:
             self.step()
 
     def _hardware(self) -> None:
+        if not self.enabled:  # outputs off: the joints' holding brakes hold the arm (see module doc)
+            self._braked()
+            return
         result = self.hardware.tick(self.state, self.duty_latched, self.config.substeps, self.dt)
         self.state = result.state
         e, energy = result.energies, self.energy
@@ -175,7 +182,17 @@ class Rig:
         energy.shaft += e[2]
         energy.joint += e[3]
         energy.friction += e[4]
-        for reading in self.analyzer.sample_block(self.actuator.supply_v, result.supply_currents):
+        self._analyze(result.supply_currents)
+
+    def _braked(self) -> None:
+        q = self.state
+        self.state = (q[0], q[1], q[2], 0.0, 0.0, 0.0)
+        board = self.actuator.quiescent_a
+        self.energy.supply += self.actuator.supply_v * board * self.dt * self.config.substeps
+        self._analyze((board,) * self.config.substeps)
+
+    def _analyze(self, supply_currents: tuple[float, ...]) -> None:
+        for reading in self.analyzer.sample_block(self.actuator.supply_v, supply_currents):
             self.last_reading = reading
             self._publish(reading)
 
@@ -284,38 +301,73 @@ class TimingStats:
     max: float
     overruns: int
 
+    def line(self) -> str:
+        return (
+            f"{self.ticks} ticks, lateness p50 {self.p50 * 1e3:.3f} ms, p99 {self.p99 * 1e3:.3f} ms, "
+            f"max {self.max * 1e3:.3f} ms, {self.overruns} overruns"
+        )
+
+
+class Pacer:
+    """Paces ticks by a clock: tick k is due at start + k·T (an overrun never shifts the timeline).
+
+    ``wait(k)`` sleeps in slices of at most ``slice_s`` until ``spin`` before the deadline, then
+    spins, and records how late tick k started; a tick starting more than one period late is an
+    overrun. The default spins the whole period (``spin`` = 2 ms): on the virtual machines this was
+    measured on, any sleep lets the hypervisor park the vCPU, and a sleep of 0.5 ms then oversleeps
+    by up to tens of milliseconds (1 in 300); sleeping in 0.2 ms slices gave a p99 lateness of 12 ms,
+    spinning 0.000 ms. On a real machine with an idle core, ``spin`` = 0.3 ms saves the CPU.
+    """
+
+    def __init__(
+        self,
+        rate_hz: float,
+        clock: Callable[[], float] = time.perf_counter,
+        sleep: Callable[[float], None] = time.sleep,
+        spin: float = 0.002,
+        slice_s: float = 0.0002,
+    ) -> None:
+        self.period = 1.0 / rate_hz
+        self.clock, self.sleep, self.spin, self.slice = clock, sleep, spin, slice_s
+        self.start = clock()
+        self.lateness: list[float] = []
+        self.overruns = 0
+
+    def wait(self, k: int) -> float:
+        deadline = self.start + k * self.period
+        clock = self.clock
+        ahead = deadline - clock()
+        while ahead > self.spin:
+            self.sleep(min(self.slice, ahead - self.spin))
+            ahead = deadline - clock()
+        while clock() < deadline:
+            pass
+        late = clock() - deadline
+        self.lateness.append(late)
+        if late > self.period:
+            self.overruns += 1
+        return late
+
+    def stats(self) -> TimingStats:
+        ordered = sorted(self.lateness) or [0.0]
+        return TimingStats(
+            len(self.lateness),
+            statistics.median(ordered),
+            ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))],
+            ordered[-1],
+            self.overruns,
+        )
+
 
 def run_realtime(
     rig: Rig,
     seconds: float,
     clock: Callable[[], float] = time.perf_counter,
     sleep: Callable[[float], None] = time.sleep,
-    spin: float = 0.0005,
 ) -> TimingStats:
-    """Pace ``rig`` at its control rate for ``seconds`` by ``clock``: sleep until ``spin`` before
-    each deadline, then spin. Deadlines are start + k·T: an overrun never shifts the timeline."""
-    period = 1.0 / rig.config.rate_hz
-    ticks = round(seconds * rig.config.rate_hz)
-    start = clock()
-    lateness = []
-    overruns = 0
-    for k in range(ticks):
-        deadline = start + k * period
-        now = clock()
-        if deadline - now > spin:
-            sleep(deadline - now - spin)
-        while clock() < deadline:
-            pass
-        late = clock() - deadline
-        lateness.append(late)
-        if late > period:
-            overruns += 1
+    """Run ``rig`` paced by ``clock`` at its control rate for ``seconds`` (see :class:`Pacer`)."""
+    pacer = Pacer(rig.config.rate_hz, clock, sleep)
+    for k in range(round(seconds * rig.config.rate_hz)):
+        pacer.wait(k)
         rig.step()
-    lateness.sort()
-    return TimingStats(
-        ticks,
-        statistics.median(lateness),
-        lateness[min(len(lateness) - 1, int(0.99 * len(lateness)))],
-        lateness[-1],
-        overruns,
-    )
+    return pacer.stats()

@@ -33,6 +33,10 @@ class PtyPort:
         self.timeout: float | None = 0.0
         self._closed = False
 
+    def fileno(self) -> int:
+        """The master end's descriptor (for select)."""
+        return self._master
+
     @property
     def in_waiting(self) -> int:
         buf = array.array("i", [0])

@@ -1,0 +1,193 @@
+"""``python -m firmware_sim serve`` (also ``armsim-device serve``): the virtual controller as a
+process of its own, behind the kind of port real hardware presents.
+
+- ``--serial pty`` creates a pseudo-terminal and prints its path (``--serial DEVICE`` opens one);
+  the host connects with pyserial: ``armhost run --serial /dev/pts/N``.
+- ``--can slcan-pty`` presents the controller's CAN side as an SLCAN (Lawicel) USB-CAN adapter on
+  a pty; any python-can client connects with ``interface="slcan"``: ``armhost run --can
+  slcan:/dev/pts/M``.
+- ``--can INTERFACE:CHANNEL`` joins a python-can bus directly (``socketcan:vcan0``).
+
+``--realtime`` (the default) paces the 1 kHz control interrupt by the wall clock; ``--lockstep``
+runs ticks as fast as possible. A status line is printed every ``--status-every`` seconds and the
+timing statistics on exit (SIGINT or SIGTERM, or after ``--duration``). It opens no network socket.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from types import FrameType
+
+from firmware_sim.rig import Pacer, Rig, RigConfig
+from protocol.errors import ProtocolError
+from protocol.messages import FaultCode
+from protocol.robot import load_robot
+from protocol.session import DeviceConfig
+from protocol.transport.base import Transport
+
+__all__ = ["main"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="armsim-device", description=__doc__.split("\n\n")[0] if __doc__ else None
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    serve = sub.add_parser(
+        "serve",
+        help="run the virtual controller until stopped",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    link = serve.add_mutually_exclusive_group(required=True)
+    link.add_argument("--serial", metavar="pty|DEVICE", help="serve on a new pty, or on a serial device")
+    link.add_argument(
+        "--can",
+        metavar="slcan-pty|INTERFACE:CHANNEL",
+        help="present an SLCAN adapter on a new pty, or join a python-can bus",
+    )
+    pace = serve.add_mutually_exclusive_group()
+    pace.add_argument(
+        "--realtime",
+        dest="realtime",
+        action="store_true",
+        default=True,
+        help="pace the control interrupt by the wall clock (default)",
+    )
+    pace.add_argument(
+        "--lockstep", dest="realtime", action="store_false", help="run ticks as fast as possible"
+    )
+    serve.add_argument("--robot", metavar="FILE", default=None, help="robot description TOML")
+    serve.add_argument("--node", type=int, default=1, help="node id 0..31 (default: 1)")
+    serve.add_argument(
+        "--initial", default="0,0", metavar="θ1,θ2", help="pose at power-up, degrees (default: 0,0)"
+    )
+    serve.add_argument(
+        "--status-every",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="seconds between status lines; 0 for none (default: 1)",
+    )
+    serve.add_argument("--duration", type=float, default=math.inf, metavar="S", help="stop after S seconds")
+    serve.add_argument(
+        "--telemetry-every",
+        type=int,
+        default=5,
+        metavar="TICKS",
+        help="ticks between telemetry messages (default: 5, 200 Hz)",
+    )
+    serve.set_defaults(func=serve_command)
+    return parser
+
+
+def open_link(args: argparse.Namespace) -> tuple[Transport, str]:
+    """The device side of the requested link, and what to tell the host to open."""
+    from protocol.transport import CanTransport, SerialTransport
+    from protocol.transport.pty import PtyPort
+
+    if args.serial is not None:
+        if args.serial == "pty":
+            port = PtyPort()
+            return SerialTransport(port, args.node), f"serial: {port.slave_path}"
+        return SerialTransport.open(url=args.serial, node_id=args.node), f"serial: {args.serial}"
+    if args.can == "slcan-pty":
+        from firmware_sim.hil.slcan import SlcanDeviceBus
+
+        bus = SlcanDeviceBus()
+        return CanTransport(bus, args.node), f"slcan: {bus.slave_path}"
+    interface, _, channel = args.can.partition(":")
+    if not interface or not channel:
+        raise ValueError(f"--can: expected slcan-pty or INTERFACE:CHANNEL, got {args.can!r}")
+    return CanTransport.open(interface=interface, channel=channel, node_id=args.node), f"can: {args.can}"
+
+
+def serve_command(args: argparse.Namespace) -> int:
+    robot = load_robot(args.robot)
+    try:
+        t1, t2 = (float(v) for v in args.initial.split(","))
+    except ValueError:
+        raise ValueError(f"--initial: expected 'θ1,θ2' in degrees, got {args.initial!r}") from None
+    if args.telemetry_every < 1:
+        raise ValueError("--telemetry-every: must be at least 1")
+    transport, where = open_link(args)
+    config = RigConfig(
+        initial_deg=(0.0, t1, t2),
+        telemetry_ticks=args.telemetry_every,
+        device=DeviceConfig(node_id=args.node),
+    )
+    rig = Rig(robot, transport, config)
+    rig.log_digest = False
+    stop = [False]
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop[0] = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    mode = "realtime" if args.realtime else "lockstep"
+    print(where, flush=True)
+    print(
+        f"controller node {args.node} at {config.rate_hz} Hz, {mode}, robot {robot.name}, "
+        f"actuator {robot.actuator.name}",
+        flush=True,
+    )
+    pacer = Pacer(config.rate_hz)
+    began = time.perf_counter()
+    next_status = began + args.status_every if args.status_every > 0 else math.inf
+    ticks = math.inf if math.isinf(args.duration) else round(args.duration * config.rate_hz)
+    k = 0
+    try:
+        while not stop[0] and k < ticks:
+            if args.realtime:
+                pacer.wait(k)
+            rig.step()
+            k += 1
+            if k % 100 == 0 and time.perf_counter() >= next_status:
+                next_status += args.status_every
+                print(status(rig, pacer if args.realtime else None, time.perf_counter() - began), flush=True)
+    finally:
+        transport.close()
+    elapsed = time.perf_counter() - began
+    print(f"stopped after {k} ticks ({k / config.rate_hz:.2f} s simulated in {elapsed:.2f} s)", flush=True)
+    if args.realtime:
+        print("timing: " + pacer.stats().line(), flush=True)
+    return 0
+
+
+def status(rig: Rig, pacer: Pacer | None, elapsed: float) -> str:
+    ep = rig.endpoint
+    assert ep is not None
+    faults = [c.name for c in FaultCode if c and ep.faults & (1 << c)]
+    line = (
+        f"t={elapsed:7.2f} s tick {rig.tick} {ep.state.name} faults {','.join(faults) or 'none'} "
+        f"applied {ep.applied} θ=({math.degrees(rig.state[1]):.1f}°, {math.degrees(rig.state[2]):.1f}°)"
+    )
+    if pacer is not None and pacer.lateness:
+        recent = sorted(pacer.lateness[-1000:])
+        line += (
+            f" lateness p99 {recent[int(0.99 * (len(recent) - 1))] * 1e3:.3f} ms overruns {pacer.overruns}"
+        )
+    return line
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (ProtocolError, ValueError, OSError) as exc:
+        if args.debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

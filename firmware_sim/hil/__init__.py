@@ -1,0 +1,1 @@
+"""Hardware-in-the-loop interfaces: the virtual controller behind ports real hardware presents."""
