@@ -19,7 +19,7 @@ from host.trajectory import Trajectory
 from protocol.messages import AnalyzerReading, Message, Telemetry
 from protocol.session import HostClient
 
-__all__ = ["PathSamples", "PathSummary", "StreamError", "stream", "summarize"]
+__all__ = ["PathSamples", "PathSummary", "StreamError", "move_to", "stream", "summarize"]
 
 
 class StreamError(HostError):
@@ -190,3 +190,39 @@ def stream(
         applied=applied,
         retransmissions=client.retransmissions,
     )
+
+
+def move_to(
+    client: HostClient,
+    target: tuple[float, float],
+    *,
+    velocity_limit: float,
+    acceleration_limit: float,
+    tolerance: float = 1e-3,
+    settle_s: float = 0.3,
+    timeout_s: float = 30.0,
+) -> None:
+    """Bring the arm (θ1, θ2, radians) to ``target`` from wherever telemetry says it is, and let it
+    settle there: the unmeasured move before a path on a controller that is already running."""
+    from host.trajectory import from_path
+
+    where: list[Telemetry] = []
+
+    def collect(message: Message) -> None:
+        if isinstance(message, Telemetry):
+            where.append(message)
+
+    client.on_message = collect
+    try:
+        client.wait_until(lambda: bool(where), timeout=2.0)
+    except Exception as exc:
+        raise StreamError(f"no telemetry from the device: {exc}") from exc
+    finally:
+        client.on_message = None
+    current = np.array(where[-1].position[1:3])
+    if float(np.max(np.abs(current - np.array(target)))) <= tolerance:
+        return
+    traj = from_path(
+        np.array([current, target]), velocity_limit=velocity_limit, acceleration_limit=acceleration_limit
+    )
+    stream(client, traj, method="move to start", resistance_ohm=1.0, settle_s=settle_s, timeout_s=timeout_s)

@@ -25,8 +25,9 @@ from host.cli.plan import _index
 from host.grid import Grid
 from host.planning import METHODS, PlanResult, plan
 from host.powermap import power_map
-from host.streaming import PathSamples, PathSummary, stream, summarize
+from host.streaming import PathSamples, PathSummary, move_to, stream, summarize
 from host.trajectory import Trajectory, from_path
+from protocol.messages import FAULT_TEXT, FaultCode
 from protocol.robot import Robot, load_robot
 from protocol.session import HostClient
 from protocol.transport.base import Transport
@@ -81,6 +82,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         default="can",
         help="link to the in-process controller: python-can virtual bus or serial on a pty",
     )
+    external = parser.add_mutually_exclusive_group()
+    external.add_argument(
+        "--serial",
+        metavar="PORT",
+        default=None,
+        help="stream to an external controller on this serial port instead of an in-process one, "
+        "e.g. the pty that 'armsim-device serve --serial pty' printed",
+    )
+    external.add_argument(
+        "--can",
+        metavar="INTERFACE:CHANNEL",
+        default=None,
+        help="stream to an external controller on this python-can bus, e.g. slcan:/dev/pts/3 "
+        "or socketcan:vcan0",
+    )
+    parser.add_argument(
+        "--bitrate", type=int, default=1_000_000, help="CAN bit rate for --can (default: 1000000)"
+    )
     parser.add_argument("--record", metavar="FILE.rrd", default=None, help="write a Rerun recording")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     parser.set_defaults(func=run)
@@ -127,6 +146,19 @@ def virtual_controller(
         device_link.close()
 
 
+def open_external(serial_port: str | None, can_spec: str | None, bitrate: int) -> Transport:
+    """The host's link to a controller running elsewhere (a process, a board)."""
+    from protocol.transport import CanTransport, SerialTransport
+
+    if serial_port is not None:
+        return SerialTransport.open(url=serial_port)
+    assert can_spec is not None
+    interface, _, channel = can_spec.partition(":")
+    if not interface or not channel:
+        raise ValueError(f"--can: expected INTERFACE:CHANNEL such as slcan:/dev/pts/3, got {can_spec!r}")
+    return CanTransport.open(interface=interface, channel=channel, bitrate=bitrate)
+
+
 def run_paths(
     robot: Robot,
     grid: Grid,
@@ -137,39 +169,70 @@ def run_paths(
     acceleration_limit: float,
     stream_rate: int,
     transport: str = "can",
+    external: Transport | None = None,
     progress: Callable[[str, float], None] | None = None,
+    done: list[PathSamples] | None = None,
 ) -> RunResult:
-    """Plan, generate and stream each method's path; the summaries and everything recorded."""
+    """Plan, generate and stream each method's path; the summaries and everything recorded.
+
+    With ``external`` (a link to a running controller) every path is streamed to it, in real time,
+    after an unmeasured move to the path's start; otherwise each path gets a fresh in-process
+    controller at rest at its start, in lockstep. ``done`` collects the samples of finished paths
+    as they finish, so that a failure later still leaves them to be recorded.
+    """
     began = time.perf_counter()
     costs = power_map(robot, grid)
     vmax = robot.limits.velocity_rad_s
-    plans, trajectories, samples = [], [], []
+    plans, trajectories = [], []
+    samples: list[PathSamples] = done if done is not None else []
     simulated = 0.0
+    client = None
+    if external is not None:
+        client = HostClient(external)
+        info = client.connect()
+        if info.faults:
+            names = [FAULT_TEXT[c] for c in FaultCode if c and info.faults & (1 << c)]
+            client.clear_fault()
+            print(f"note: the controller had latched: {'; '.join(names)} (cleared)", file=sys.stderr)
+        client.enable()
     for method in methods:
         result = plan(costs, grid, start, goal, method, velocity_limit_rad_s=vmax)
         traj = from_path(
             np.radians(result.path_deg), velocity_limit=vmax, acceleration_limit=acceleration_limit
         )
-        start_deg = (float(result.path_deg[0, 0]), float(result.path_deg[0, 1]))
-        with virtual_controller(robot, start_deg, transport) as (link, step, clock):
-            client = HostClient(
-                link, clock=clock, idle=step, reply_timeout=0.05, retries=20, device_timeout=2.0
-            )
-            client.connect()
-            client.enable()
-            every = max(1, round(traj.rate_hz / stream_rate))
-            report = (lambda f, m=method: progress(m, f)) if progress else None
+        every = max(1, round(traj.rate_hz / stream_rate))
+        report = (lambda f, m=method: progress(m, f)) if progress else None
+        resistance = robot.actuator.resistance_ohm
+        if client is not None:
+            t0 = time.perf_counter()
+            target = (float(traj.q[0, 0]), float(traj.q[0, 1]))
+            move_to(client, target, velocity_limit=vmax, acceleration_limit=acceleration_limit)
             samples.append(
                 stream(
                     client,
                     traj,
                     method=method,
-                    resistance_ohm=robot.actuator.resistance_ohm,
+                    resistance_ohm=resistance,
                     every=every,
+                    lead_s=0.25,  # the telemetered tick is stale by the link's latency
                     progress=report,
                 )
             )
-            simulated += clock()
+            simulated += time.perf_counter() - t0
+        else:
+            start_deg = (float(result.path_deg[0, 0]), float(result.path_deg[0, 1]))
+            with virtual_controller(robot, start_deg, transport) as (link, step, clock):
+                lockstep = HostClient(
+                    link, clock=clock, idle=step, reply_timeout=0.05, retries=20, device_timeout=2.0
+                )
+                lockstep.connect()
+                lockstep.enable()
+                samples.append(
+                    stream(
+                        lockstep, traj, method=method, resistance_ohm=resistance, every=every, progress=report
+                    )
+                )
+                simulated += clock()
         plans.append(result)
         trajectories.append(traj)
     summaries = [summarize(s) for s in samples]
@@ -199,17 +262,34 @@ def run(args: argparse.Namespace) -> int:
         bar = "#" * round(fraction * 30)
         print(f"\rstreaming {method:<10} [{bar:<30}] {fraction:4.0%}", end="", file=sys.stderr, flush=True)
 
-    result = run_paths(
-        robot,
-        grid,
-        start,
-        goal,
-        methods,
-        acceleration_limit=args.acceleration_limit,
-        stream_rate=args.stream_rate,
-        transport=args.transport,
-        progress=progress if tty else None,
-    )
+    external = open_external(args.serial, args.can, args.bitrate) if args.serial or args.can else None
+    done: list[PathSamples] = []
+    try:
+        result = run_paths(
+            robot,
+            grid,
+            start,
+            goal,
+            methods,
+            acceleration_limit=args.acceleration_limit,
+            stream_rate=args.stream_rate,
+            transport=args.transport,
+            external=external,
+            progress=progress if tty else None,
+            done=done,
+        )
+    except Exception:
+        if tty:
+            print(file=sys.stderr)
+        if args.record and done:  # keep what was measured before the failure
+            from host.recording import record  # rerun-sdk: imported only when recording
+
+            record(args.record, partial_result(robot, grid, start, goal, done, args.acceleration_limit))
+            print(f"note: recorded the {len(done)} finished path(s) to {args.record}", file=sys.stderr)
+        raise
+    finally:
+        if external is not None:
+            external.close()
     if tty:
         print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
     if args.record:
@@ -222,6 +302,33 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(render(result, args))
     return 0
+
+
+def partial_result(
+    robot: Robot,
+    grid: Grid,
+    start: tuple[int, int],
+    goal: tuple[int, int],
+    done: list[PathSamples],
+    acceleration_limit: float,
+) -> RunResult:
+    """A :class:`RunResult` of the paths that finished before a failure (planning is deterministic,
+    so their plans are recomputed)."""
+    costs = power_map(robot, grid)
+    vmax = robot.limits.velocity_rad_s
+    plans = [plan(costs, grid, start, goal, s.method, velocity_limit_rad_s=vmax) for s in done]
+    trajectories = [
+        from_path(np.radians(p.path_deg), velocity_limit=vmax, acceleration_limit=acceleration_limit)
+        for p in plans
+    ]
+    settings: dict[str, object] = {
+        "velocity_limit_rad_s": vmax,
+        "acceleration_limit_rad_s2": acceleration_limit,
+        "partial": True,
+    }
+    return RunResult(
+        robot, grid, costs, plans, trajectories, list(done), [summarize(s) for s in done], 0.0, 0.0, settings
+    )
 
 
 def saving_pct(summaries: list[PathSummary], baseline: str = "linear", copper: bool = False) -> float | None:
@@ -282,7 +389,11 @@ def to_json(result: RunResult, args: argparse.Namespace) -> dict[str, object]:
 
 def render(result: RunResult, args: argparse.Namespace) -> str:
     p0 = result.plans[0].path_deg
-    link = "CAN (virtual bus)" if args.transport == "can" else "serial (pty)"
+    if args.serial or args.can:
+        link = f"serial {args.serial}" if args.serial else f"CAN {args.can}"
+        link += " (external controller, real time)"
+    else:
+        link = "CAN (virtual bus)" if args.transport == "can" else "serial (pty)"
     lines = [
         f"({p0[0, 0]:g}°, {p0[0, 1]:g}°) → ({p0[-1, 0]:g}°, {p0[-1, 1]:g}°), velocity ≤ "
         f"{result.robot.limits.velocity_rad_s:g} rad/s, acceleration ≤ {args.acceleration_limit:g} rad/s², "

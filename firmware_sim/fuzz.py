@@ -1,0 +1,188 @@
+"""A fuzz target for the controller's receive path: deframer, decoder and session endpoint.
+
+Inputs are serial byte strings written into a real pyserial ``loop://`` port that the device's
+serial transport reads: random bytes, and valid frames (hellos, commands, in-order and out-of-order
+setpoints within and beyond the joint and velocity limits) mutated by bit flips, truncation,
+insertion, deletion, duplication and splicing. After each input the endpoint services its link
+for one tick. Invariants: nothing but the documented errors is raised (none escapes the device's
+receive path at all), every input is consumed in bounded time, and every setpoint the endpoint
+accepts is within the limits — the rig's own validator is the one under test.
+
+``python -m firmware_sim.fuzz [N] [--seed S]`` runs N inputs and prints the counters.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import random
+import sys
+import time
+from dataclasses import dataclass, field
+
+import serial
+
+from firmware_sim.rig import Rig
+from protocol.framing import encode_frame
+from protocol.messages import (
+    PROTOCOL_VERSION,
+    SCHEMA_FINGERPRINT,
+    Command,
+    CommandCode,
+    Hello,
+    Message,
+    Setpoint,
+)
+from protocol.robot import Robot, load_robot
+from protocol.session import DeviceConfig, DeviceEndpoint
+from protocol.transport import SerialTransport
+
+__all__ = ["FuzzReport", "fuzz"]
+
+
+@dataclass
+class FuzzReport:
+    inputs: int = 0
+    bytes: int = 0
+    accepted: int = 0
+    rejected: int = 0
+    bad_frames: int = 0
+    bad_messages: int = 0
+    violations: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def line(self) -> str:
+        return (
+            f"{self.inputs} inputs ({self.bytes} bytes) in {self.seconds:.1f} s "
+            f"({self.inputs / max(self.seconds, 1e-9):.0f}/s): {self.accepted} setpoints accepted, "
+            f"{self.rejected} refused, {self.bad_frames} bad frames, {self.bad_messages} bad messages, "
+            f"{len(self.violations)} violations"
+        )
+
+
+def fuzz(n: int, seed: int = 0, robot: Robot | None = None) -> FuzzReport:
+    """Run ``n`` inputs against a device endpoint guarded by the rig's setpoint validator."""
+    robot = robot or load_robot()
+    rng = random.Random(seed)
+    port = serial.serial_for_url("loop://", timeout=0)
+    link = SerialTransport(port)
+    guard = Rig(robot, None)  # its validator: joint and velocity limits
+    lim = robot.limits
+    bounds = [tuple(math.radians(v) for v in r) for r in (lim.theta0_deg, lim.theta1_deg, lim.theta2_deg)]
+    report = FuzzReport()
+
+    def on_accept(sp: Setpoint) -> None:
+        report.accepted += 1
+        for j in range(3):
+            lo, hi = bounds[j]
+            if (
+                not lo - 1e-6 <= sp.position[j] <= hi + 1e-6
+                or abs(sp.velocity[j]) > lim.velocity_rad_s * 1.05 + 1e-3
+            ):
+                report.violations.append(f"accepted out-of-limit setpoint {sp}")
+
+    endpoint = DeviceEndpoint(
+        link,
+        DeviceConfig(host_timeout_ticks=60000, watchdog_ticks=60000),
+        validate=guard._validate,
+        on_accept=on_accept,
+    )
+    seed16 = link.seed
+    next_seq = 0
+    session = 1
+
+    def frame(message: Message) -> bytes:
+        return encode_frame(message.ID, 1, message.encode(), seed16)
+
+    def setpoint(seq: int, wild: bool) -> Setpoint:
+        def angle(j: int) -> float:
+            lo, hi = bounds[j]
+            return rng.uniform(lo - 1.0, hi + 1.0) if wild else rng.uniform(lo, hi)
+
+        top = 5.0 if wild else 2.0
+
+        def speed() -> float:
+            return rng.uniform(-top, top)
+
+        return Setpoint(
+            seq & 0xFFFF,
+            rng.randrange(0, 2**32),
+            tuple(angle(j) for j in range(3)),
+            tuple(speed() for _ in range(3)),
+            tuple(rng.uniform(-0.3, 0.3) for _ in range(3)),
+        )
+
+    began = time.perf_counter()
+    for tick in range(n):
+        r = rng.random()
+        if r < 0.02:
+            session += 1
+            data = frame(Hello(PROTOCOL_VERSION, SCHEMA_FINGERPRINT, session & 0xFFFF))
+            next_seq = 0
+        elif r < 0.06:
+            code = rng.choice([CommandCode.ENABLE, CommandCode.CLEAR_FAULT, CommandCode.ENABLE])
+            data = frame(Command(code, rng.randrange(256)))
+        elif r < 0.20:
+            data = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 80)))
+        else:
+            wild = rng.random() < 0.3
+            seq = next_seq if rng.random() < 0.8 else rng.randrange(65536)
+            data = frame(setpoint(seq, wild))
+            if rng.random() < 0.5:
+                data = _mutate(data, rng)
+            elif seq == next_seq:
+                next_seq += 1
+        port.write(data)
+        report.bytes += len(data)
+        try:
+            endpoint.service(tick)
+            endpoint.take_due(tick)
+        except Exception as exc:  # nothing may escape the receive path
+            report.violations.append(f"input {tick}: {type(exc).__name__}: {exc}")
+            break
+        if endpoint.expected_seq != next_seq & 0xFFFF:
+            next_seq = endpoint.expected_seq
+        report.inputs += 1
+    report.seconds = time.perf_counter() - began
+    report.bad_frames = link.deframer.bad_frames
+    report.bad_messages = link.bad_messages
+    report.rejected = sum(1 for e in endpoint.events if "fault" in e)
+    link.close()
+    return report
+
+
+def _mutate(data: bytes, rng: random.Random) -> bytes:
+    b = bytearray(data)
+    kind = rng.randrange(6)
+    if kind == 0 and b:
+        for _ in range(rng.randint(1, 4)):
+            b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
+    elif kind == 1 and b:
+        del b[rng.randrange(len(b)) :]
+    elif kind == 2:
+        pos = rng.randrange(len(b) + 1)
+        b[pos:pos] = bytes(rng.randrange(256) for _ in range(rng.randint(1, 8)))
+    elif kind == 3 and b:
+        del b[rng.randrange(len(b))]
+    elif kind == 4:
+        b = b + b
+    else:
+        cut = rng.randrange(len(b) + 1)
+        b = b[:cut] + bytes(rng.randrange(256) for _ in range(rng.randint(0, 20))) + b[cut:]
+    return bytes(b)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m firmware_sim.fuzz", description=__doc__.splitlines()[0])
+    parser.add_argument("inputs", type=int, nargs="?", default=100_000)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    report = fuzz(args.inputs, args.seed)
+    print(report.line())
+    for v in report.violations[:10]:
+        print("violation:", v)
+    return 1 if report.violations else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
