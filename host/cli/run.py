@@ -100,6 +100,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     parser.add_argument(
         "--bitrate", type=int, default=1_000_000, help="CAN bit rate for --can (default: 1000000)"
     )
+    parser.add_argument(
+        "--log",
+        metavar="FILE",
+        default=None,
+        help="log the host's CAN traffic with can.Logger (.asc, .blf, .log, .csv…); needs --can",
+    )
     parser.add_argument("--record", metavar="FILE.rrd", default=None, help="write a Rerun recording")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     parser.set_defaults(func=run)
@@ -146,7 +152,9 @@ def virtual_controller(
         device_link.close()
 
 
-def open_external(serial_port: str | None, can_spec: str | None, bitrate: int) -> Transport:
+def open_external(
+    serial_port: str | None, can_spec: str | None, bitrate: int, log: str | None = None
+) -> Transport:
     """The host's link to a controller running elsewhere (a process, a board)."""
     from protocol.transport import CanTransport, SerialTransport
 
@@ -156,7 +164,10 @@ def open_external(serial_port: str | None, can_spec: str | None, bitrate: int) -
     interface, _, channel = can_spec.partition(":")
     if not interface or not channel:
         raise ValueError(f"--can: expected INTERFACE:CHANNEL such as slcan:/dev/pts/3, got {can_spec!r}")
-    return CanTransport.open(interface=interface, channel=channel, bitrate=bitrate)
+    import can
+
+    listener = can.Logger(log) if log else None
+    return CanTransport.open(interface=interface, channel=channel, bitrate=bitrate, listener=listener)
 
 
 def run_paths(
@@ -262,7 +273,11 @@ def run(args: argparse.Namespace) -> int:
         bar = "#" * round(fraction * 30)
         print(f"\rstreaming {method:<10} [{bar:<30}] {fraction:4.0%}", end="", file=sys.stderr, flush=True)
 
-    external = open_external(args.serial, args.can, args.bitrate) if args.serial or args.can else None
+    if args.log and not args.can:
+        raise ValueError("--log: bus logging needs a CAN link (--can INTERFACE:CHANNEL)")
+    external = (
+        open_external(args.serial, args.can, args.bitrate, args.log) if args.serial or args.can else None
+    )
     done: list[PathSamples] = []
     try:
         result = run_paths(

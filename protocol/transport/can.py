@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 from typing import Any
 
 import can
@@ -40,9 +41,18 @@ def from_arguments(args: argparse.Namespace) -> CanTransport:
 class CanTransport(Transport):
     """Messages over classic CAN with 11-bit identifiers. Frames of other node ids are ignored."""
 
-    def __init__(self, bus: can.BusABC, node_id: int = 1, *, own_bus: bool = True, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        bus: can.BusABC,
+        node_id: int = 1,
+        *,
+        own_bus: bool = True,
+        listener: can.Listener | None = None,
+        **kwargs: Any,
+    ) -> None:
         super().__init__(node_id, **kwargs)
         self.bus = bus
+        self.listener = listener  # sees every frame sent and received, e.g. a can.Logger
         self._own_bus = own_bus
         self.reassembler = CanReassembler(self.seed)
         self._tag = 0
@@ -84,9 +94,12 @@ class CanTransport(Transport):
         self._tag = (self._tag + 1) & 3
         try:
             for arbitration_id, data in to_frames(message, self.node_id, self.seed, self._tag):
-                self.bus.send(
-                    can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, check=True)
+                frame = can.Message(
+                    arbitration_id=arbitration_id, data=data, is_extended_id=False, check=True
                 )
+                self.bus.send(frame)
+                if self.listener is not None:
+                    self.listener(frame)
         except can.CanError as exc:
             raise TransportClosedError(f"CAN send failed: {exc}") from exc
 
@@ -102,6 +115,8 @@ class CanTransport(Transport):
         return out
 
     def _take(self, frame: can.Message, out: list[Message]) -> None:
+        if self.listener is not None:
+            self.listener(frame)
         if frame.is_extended_id or frame.is_remote_frame or frame.is_error_frame:
             self.foreign += 1
             return
@@ -115,5 +130,9 @@ class CanTransport(Transport):
         out.append(message)
 
     def _close_raw(self) -> None:
+        if self.listener is not None:
+            self.listener.stop()
         if self._own_bus:
-            self.bus.shutdown()
+            # closing a link whose other end is gone: nothing is left to do
+            with contextlib.suppress(can.CanError, OSError):
+                self.bus.shutdown()

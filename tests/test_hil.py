@@ -1,0 +1,166 @@
+"""Hardware in the loop, across processes: ``armsim-device serve`` as a subprocess on a pty (serial)
+and as an SLCAN adapter pty, the host connecting with pyserial and with python-can's own ``slcan``
+interface; the paper's move end to end; and SIGKILL of either side."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+import pytest
+
+from host.cli import main
+from host.recording import read_samples
+from protocol.errors import DeviceFaultError
+from protocol.messages import DeviceState, FaultCode
+from protocol.session import HostClient
+from protocol.transport import CanTransport, SerialTransport
+
+MOVE = ["--start", "0,0", "--goal", "90,0", "--method", "equal-time", "--compare", "linear"]
+
+
+class Served:
+    def __init__(self, *args: str) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "firmware_sim", "serve", *args, "--status-every", "0"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        assert self.proc.stdout is not None
+        first = self.proc.stdout.readline().strip()  # "serial: /dev/pts/N" or "slcan: /dev/pts/M"
+        self.kind, _, self.port = first.partition(": ")
+        assert self.port.startswith("/dev/"), first
+
+    def stop(self) -> str:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        out, _ = self.proc.communicate(timeout=10)
+        return out
+
+
+@pytest.fixture
+def serial_device() -> Iterator[Served]:
+    served = Served("--serial", "pty")
+    yield served
+    served.stop()
+
+
+@pytest.fixture
+def slcan_device() -> Iterator[Served]:
+    served = Served("--can", "slcan-pty")
+    yield served
+    served.stop()
+
+
+@pytest.fixture(scope="module")
+def in_process() -> dict[str, object]:
+    out = subprocess.run(
+        [sys.executable, "-m", "host", "run", *MOVE, "--json"], capture_output=True, text=True, check=True
+    )
+    return json.loads(out.stdout)  # type: ignore[no-any-return]
+
+
+def agree(external: dict[str, object], reference: dict[str, object]) -> None:
+    """Same paths, every setpoint applied, energies within the analyzer's accuracy of the lockstep run."""
+    for ours, ref in zip(external["paths"], reference["paths"], strict=True):  # type: ignore[call-overload]
+        assert ours["method"] == ref["method"]
+        assert ours["applied"] == ours["setpoints"]
+        # ±(0.05% of reading + 0.1% of the 7.5 W range) over the window, for each of the two runs
+        allowed = 2 * (0.0005 * ref["energy_j"] + 0.001 * 7.5 * ref["window_s"])
+        assert abs(ours["energy_j"] - ref["energy_j"]) <= allowed, (ours, ref)
+        assert ours["max_tracking_error_rad"] < 0.03
+
+
+def run_external(capsys: pytest.CaptureFixture[str], *link: str) -> dict[str, object]:
+    assert main(["run", *MOVE, *link, "--json"]) == 0
+    return json.loads(capsys.readouterr().out)  # type: ignore[no-any-return]
+
+
+def test_paper_move_over_a_pty_to_a_controller_process(
+    capsys: pytest.CaptureFixture[str], serial_device: Served, in_process: dict[str, object]
+) -> None:
+    agree(run_external(capsys, "--serial", serial_device.port), in_process)
+
+
+def test_paper_move_over_python_can_slcan(
+    capsys: pytest.CaptureFixture[str], slcan_device: Served, in_process: dict[str, object]
+) -> None:
+    agree(run_external(capsys, "--can", f"slcan:{slcan_device.port}"), in_process)
+
+
+def test_python_can_slcan_client_sees_an_adapter(slcan_device: Served) -> None:
+    bus = can.Bus(interface="slcan", channel=slcan_device.port, bitrate=1_000_000, sleep_after_open=0)
+    try:
+        client = HostClient(CanTransport(bus))
+        info = client.connect()
+        assert info.joint_count == 3 and info.control_rate_hz == 1000
+    finally:
+        bus.shutdown()
+
+
+def test_host_killed_mid_stream_leaves_the_arm_held_and_the_fault_latched(serial_device: Served) -> None:
+    host = subprocess.Popen(
+        [sys.executable, "-m", "host", "run", *MOVE, "--serial", serial_device.port],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    time.sleep(1.2)  # mid-way through the first path
+    host.send_signal(signal.SIGKILL)
+    host.wait()
+    time.sleep(0.5)  # the watchdog's 100 ms and more
+    link = SerialTransport.open(url=serial_device.port)
+    try:
+        client = HostClient(link)
+        info = client.connect()
+        assert info.state is DeviceState.FAULT
+        assert info.faults & (1 << FaultCode.WATCHDOG)
+        positions = []
+        client.on_message = lambda m: positions.append(m.position) if hasattr(m, "current") else None
+        deadline = time.monotonic() + 3.0
+        while len(positions) <= 60 and time.monotonic() < deadline:  # 0.3 s of telemetry at 200 Hz
+            try:
+                client.pump(0.01)
+            except DeviceFaultError:  # it keeps telling us about the latched fault: we know
+                client.fault = None
+        assert len(positions) > 60
+        first, last = positions[0], positions[-1]
+        assert max(abs(a - b) for a, b in zip(first, last, strict=True)) < 2e-3  # held against gravity
+    finally:
+        link.close()
+
+
+@pytest.mark.parametrize("link", ["serial", "slcan"])
+def test_controller_killed_gives_a_clear_error_and_keeps_the_recording(tmp_path: Path, link: str) -> None:
+    served = Served("--serial", "pty") if link == "serial" else Served("--can", "slcan-pty")
+    record, log = tmp_path / "partial.rrd", tmp_path / "bus.asc"
+    where = (
+        ["--serial", served.port]
+        if link == "serial"
+        else ["--can", f"slcan:{served.port}", "--log", str(log)]
+    )
+    host = subprocess.Popen(
+        [sys.executable, "-m", "host", "run", *MOVE, *where, "--record", str(record)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(2.6)  # the first path has finished (about 1.5 s), the second is under way
+    os.kill(served.proc.pid, signal.SIGKILL)
+    served.proc.wait()
+    _, err = host.communicate(timeout=15)
+    assert host.returncode != 0
+    assert err.strip().splitlines()[-1].startswith("error: ")
+    assert "Traceback" not in err
+    samples, _ = read_samples(record)  # what was measured before the controller died
+    assert [s.method for s in samples] == ["equal-time"]
+    if link == "slcan":
+        frames = list(can.LogReader(str(log)))
+        assert len(frames) > 500 and all(f.arbitration_id <= 0x7FF for f in frames)
