@@ -27,9 +27,7 @@ lint: $(STAMP)
 	$(BIN)/mypy
 
 bench: $(STAMP)
-	$(BIN)/python bench/bench_planner.py
-	$(BIN)/python bench/bench_protocol.py
-	$(BIN)/python bench/bench_firmware.py
+	$(BIN)/python bench/run_all.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info host/planning/*.so firmware_sim/*.so
