@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from firmware_sim.budget import estimate
+from firmware_sim.budget import while_streaming
 from firmware_sim.rig import Rig, RigConfig
 from host.grid import Grid
 from host.planning import plan
@@ -90,10 +90,7 @@ def main() -> int:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     robot = load_robot()
-    rig = Rig(robot, None)
-    rig.enable()
-    rig.run(20)
-    budget = estimate(rig.controller, rig.reference, rig.encoders.read(rig.state[:3]), rig.tick)
+    budget = while_streaming(robot)  # the busiest path: interpolating between setpoints
     rows: dict[str, Any] = {
         "direct_rtf": direct(args.seconds),
         "over_can_rtf": over_can(args.seconds),

@@ -22,8 +22,9 @@ from typing import Any
 from firmware_sim.firmware import controller as controller_module
 from firmware_sim.firmware import fixedpoint as fixedpoint_module
 from firmware_sim.firmware.controller import Controller, Reference
+from protocol.robot import Robot
 
-__all__ = ["MCU", "CycleBudget", "estimate"]
+__all__ = ["MCU", "CycleBudget", "estimate", "while_streaming"]
 
 MCU = "ARM Cortex-M4F @ 168 MHz (STM32F4)"
 CLOCK_HZ = 168_000_000
@@ -118,3 +119,16 @@ def estimate(controller: Controller, reference: Reference, counts: list[int], ti
     op_total = sum(OPCODE_CYCLES[name] * n for name, n in ops.items())
     rate = controller.k.rate_hz
     return CycleBudget(MCU, helper_total + op_total, CLOCK_HZ // rate, helper_calls, dict(ops))
+
+
+def while_streaming(robot: Robot) -> CycleBudget:
+    """The budget of an ISR that interpolates between two setpoints (the busiest path): a rig
+    streaming setpoints every 10 ticks, measured between two of them."""
+    from firmware_sim.rig import Rig
+
+    rig = Rig(robot, None)
+    rig.enable()
+    for k in range(1, 11):
+        rig.command(10 * k, (0.0, 0.02 * k, -0.01 * k), (0.0, 2.0, -1.0))
+    rig.run(35)
+    return estimate(rig.controller, rig.reference, rig.encoders.read(rig.state[:3]), rig.tick)

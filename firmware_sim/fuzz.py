@@ -146,7 +146,7 @@ def fuzz(n: int, seed: int = 0, robot: Robot | None = None) -> FuzzReport:
     report.seconds = time.perf_counter() - began
     report.bad_frames = link.deframer.bad_frames
     report.bad_messages = link.bad_messages
-    report.rejected = sum(1 for e in endpoint.events if "fault" in e)
+    report.rejected = endpoint.rejected
     link.close()
     return report
 

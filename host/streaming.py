@@ -137,12 +137,12 @@ def stream(
         client.wait_until(lambda: device_tick[0] >= 0, timeout=2.0)
         start = device_tick[0] + round(lead_s * rate)
         samples = trajectory.sample(every)
-        scale = rate / trajectory.rate_hz * every
         zero = (0.0, 0.0, 0.0)
+        first = client.submitted
         for k in range(len(samples.t)):
             q, qd = samples.q[k], samples.qd[k]
             client.submit(
-                start + round(k * scale),
+                start + round(samples.t[k] * rate),
                 (0.0, float(q[0]), float(q[1])),
                 (0.0, float(qd[0]), float(qd[1])),
                 zero,
@@ -161,7 +161,8 @@ def stream(
 
         # stream to the end, then stop well within the watchdog, then keep measuring while it holds
         client.wait_until(reached(end + round(0.01 * rate)), timeout=timeout_s)
-        applied = client.applied
+        applied = client.applied - first
+        submitted = client.submitted - first
         client.stop()
         client.wait_until(reached(window_end + round(0.06 * rate)), timeout=timeout_s)
     except Exception as exc:
@@ -186,7 +187,7 @@ def stream(
         reading_tick=np.array([m.tick for m in readings], dtype=np.int64),
         reading_power=np.array([m.power for m in readings], dtype=np.float64),
         reading_energy=np.array([m.energy for m in readings], dtype=np.float64),
-        submitted=client.submitted,
+        submitted=submitted,
         applied=applied,
         retransmissions=client.retransmissions,
     )

@@ -112,7 +112,7 @@ class FaultCode(enum.IntEnum):
     FIFO_OVERFLOW = 3  # the host sent beyond its credit
     POSITION_LIMIT = 4  # a setpoint beyond the joint limits
     VELOCITY_LIMIT = 5  # a setpoint beyond the velocity limit
-    BAD_SETPOINT = 6  # malformed: wrong joint count, no-value field, past target tick
+    BAD_SETPOINT = 6  # malformed: wrong joint count
     OVERCURRENT = 7
     SUPPLY = 8  # supply voltage out of range
     FOLLOWING_ERROR = 9  # tracking error beyond its window
@@ -301,18 +301,25 @@ class Command(Message):
 @register
 @dataclass(frozen=True, slots=True)
 class CommandResult(Message):
-    """Device → host: the outcome of a :class:`Command` and the state it left."""
+    """Device → host: the outcome of a :class:`Command`, the state it left, and the setpoint
+    sequence number the device expects next (after STOP, DISABLE and CLEAR_FAULT it has moved on by
+    0x4000, so that setpoints still in flight from the ended stream are recognised as stale)."""
 
     ID: ClassVar[int] = 0x04
     DIRECTION: ClassVar[str] = "device→host"
-    # <B B B B   command code, command seq, status, device state
+    # <B B B B H   command code, command seq, status, device state, next setpoint seq
     HEADER: ClassVar[Layout] = Layout.of(
-        ("code", CommandCode), ("seq", U8), ("status", CommandStatus), ("state", DeviceState)
+        ("code", CommandCode),
+        ("seq", U8),
+        ("status", CommandStatus),
+        ("state", DeviceState),
+        ("next_seq", SEQ),
     )
     code: CommandCode
     seq: int
     status: CommandStatus
     state: DeviceState
+    next_seq: int
 
 
 @register

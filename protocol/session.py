@@ -28,7 +28,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from protocol.errors import DeviceFaultError, SchemaMismatchError, SessionError, TransportTimeoutError
+from protocol.errors import DeviceFaultError, SchemaMismatchError, TransportTimeoutError
 from protocol.messages import (
     FAULT_TEXT,
     PROTOCOL_VERSION,
@@ -54,6 +54,7 @@ from protocol.transport.base import Transport
 __all__ = ["DeviceConfig", "DeviceEndpoint", "HostClient", "seq_diff"]
 
 SEQ_MOD = 1 << 16
+FENCE = 0x400  # how far STOP, DISABLE and CLEAR_FAULT move the expected sequence number on (> any window)
 LATCHED = frozenset(c for c in FaultCode if c not in (FaultCode.NONE, FaultCode.NOT_ENABLED))
 
 
@@ -124,6 +125,7 @@ class DeviceEndpoint:
         self._next_heartbeat = 0
         self.session: int | None = None
         self._last_command: CommandResult | None = None
+        self.rejected = 0  # setpoints answered with Reject
 
     def _reset_stream(self) -> None:
         self.fifo.clear()
@@ -167,9 +169,17 @@ class DeviceEndpoint:
         return due
 
     def _clear(self) -> None:
+        """Drop the FIFO. What it held counts as retired, so the credit (applied + depth) stays right."""
+        self.applied += len(self.fifo)
         self.fifo.clear()
         if self.on_clear is not None:
             self.on_clear()
+
+    def _fence(self) -> None:
+        """End the stream's sequence: move the expected number on by 0x400 (retiring as many), so
+        that setpoints of the ended stream still in flight fall behind it and are ignored."""
+        self.expected_seq = (self.expected_seq + FENCE) & 0xFFFF
+        self.applied += FENCE
 
     def peek(self) -> Setpoint | None:
         """The next setpoint in the FIFO (for interpolation), or ``None``."""
@@ -203,11 +213,12 @@ class DeviceEndpoint:
             self._on_hello(message)
         elif isinstance(message, Command):
             last = self._last_command
-            if last is not None and ((message.seq - last.seq) & 0xFF) - 1 >= 0x7F:  # not newer
+            if last is not None and not 1 <= (message.seq - last.seq) & 0xFF <= 0x7F:  # not newer
                 if message.seq == last.seq and message.code == last.code:
                     self.transport.send(last)  # a retry: answer again, do not run again
                 return
-            self._last_command = CommandResult(message.code, message.seq, *self._on_command(message.code))
+            status, state = self._on_command(message.code)
+            self._last_command = CommandResult(message.code, message.seq, status, state, self.expected_seq)
             self.transport.send(self._last_command)
         # Messages only a device sends are ignored: they can only be echoes or foreign traffic.
 
@@ -239,13 +250,14 @@ class DeviceEndpoint:
     def _on_command(self, code: CommandCode) -> tuple[CommandStatus, DeviceState]:
         status = CommandStatus.OK
         if code is CommandCode.ENABLE:
-            if self.state is DeviceState.DISABLED:
-                self.state = DeviceState.FAULT if self.faults else DeviceState.HOLDING
             if self.faults:
-                status = CommandStatus.REFUSED
+                status = CommandStatus.REFUSED  # and the drive stays as it is
+            elif self.state is DeviceState.DISABLED:
+                self.state = DeviceState.HOLDING
         elif code is CommandCode.DISABLE:
             self.state = DeviceState.DISABLED
             self._clear()
+            self._fence()
         elif code is CommandCode.CLEAR_FAULT:
             cleared = self.faults
             self.faults = 0
@@ -256,11 +268,14 @@ class DeviceEndpoint:
                     self.transport.send(FaultReport(self.tick & 0xFFFFFFFF, c, 0, 0))
             if cleared:
                 self.events.append(f"tick {self.tick}: faults cleared")
+            self._clear()
+            self._fence()
         elif code is CommandCode.STOP:
             if self.state is DeviceState.STREAMING:
                 self.state = DeviceState.HOLDING
                 self.events.append(f"tick {self.tick}: stop: holding, {len(self.fifo)} setpoints dropped")
             self._clear()
+            self._fence()
             self._ack_due = True
         return status, self.state
 
@@ -268,6 +283,7 @@ class DeviceEndpoint:
         self._ack_due = True
         if self.state is DeviceState.FAULT or self.state is DeviceState.DISABLED:
             refusal = FaultCode.NOT_ENABLED if self.state is DeviceState.DISABLED else self._first_fault()
+            self.rejected += 1
             self.transport.send(Reject(sp.seq, refusal))
             return
         ahead = seq_diff(sp.seq, self.expected_seq)
@@ -283,6 +299,7 @@ class DeviceEndpoint:
         elif self.validate is not None:
             reason = self.validate(sp)
         if reason is not None:
+            self.rejected += 1
             self.transport.send(Reject(sp.seq, reason))
             self.latch(reason, sp.seq)
             return
@@ -364,6 +381,7 @@ class HostClient:
         self._reset_stream()
         self._heartbeats = 0
         self._command_seq = 0
+        self.stale_acks = 0  # acks that claimed more than was ever sent (ignored)
         self.session = secrets.randbits(16)
         now = clock()
         self._next_heartbeat = now
@@ -396,6 +414,12 @@ class HostClient:
             )
         self.info = info
         self.device_state, self.device_faults = info.state, info.faults
+        self.fault = None  # a new session: what the device reports now is what holds
+        code = next((c for c in LATCHED if info.faults & (1 << c)), None)
+        if code is not None:
+            self.fault = DeviceFaultError(
+                f"device fault latched before this session: {FAULT_TEXT[code]}", code
+            )
         self._reset_stream()
         self._credit = info.fifo_depth
         self._command_seq = 0
@@ -405,6 +429,7 @@ class HostClient:
         """Send a command and wait for its result (commands are idempotent, so retries are safe)."""
         self._command_seq = (self._command_seq + 1) & 0xFF
         seq = self._command_seq
+        fencing = code in (CommandCode.STOP, CommandCode.DISABLE, CommandCode.CLEAR_FAULT)
         result = self._request(
             Command(code, seq), lambda m: isinstance(m, CommandResult) and m.code == code and m.seq == seq
         )
@@ -413,7 +438,21 @@ class HostClient:
         if code is CommandCode.CLEAR_FAULT:
             self.fault = None
             self.device_faults = 0
+        if fencing:
+            self._rebase(result.next_seq)
         return result
+
+    def _rebase(self, next_seq: int) -> None:
+        """The device ended the stream and expects ``next_seq``: drop what is pending and go on from there.
+        (Setpoints it dropped are not retransmitted: a stopped stream stays stopped.)"""
+        fifo = self.info.fifo_depth if self.info else 0
+        base = self._unwrap(next_seq, self._sent_high)
+        self._pending.clear()
+        self.submitted = self.acked = self._sent = self._sent_high = base
+        self.applied = max(self.applied, base)
+        self._credit = base + fifo
+        self._progress_at = self.clock()
+        self._rewound_at = -1
 
     def enable(self) -> CommandResult:
         return self.command(CommandCode.ENABLE)
@@ -426,10 +465,7 @@ class HostClient:
 
     def stop(self) -> CommandResult:
         """End the stream: the device drops what it has not applied, decelerates and holds."""
-        result = self.command(CommandCode.STOP)
-        self._pending.clear()
-        self.submitted = self._sent = self._sent_high = self.acked
-        return result
+        return self.command(CommandCode.STOP)
 
     def _request(self, message: Message, is_reply: Callable[[Message], bool]) -> Message:
         for stale in [r for r in self._replies if is_reply(r)]:
@@ -522,10 +558,14 @@ class HostClient:
     def _handle(self, message: Message, now: float) -> None:
         if isinstance(message, Ack):
             acked = self._unwrap(message.next_seq, self.acked)
-            if acked > self._sent_high:
-                raise SessionError(
-                    f"device acknowledged setpoint {acked - 1}, never sent (sent {self._sent_high})"
-                )
+            depth = self.info.fifo_depth if self.info else 0
+            credit = self._unwrap(message.credit_limit, self.acked)
+            if acked > self._sent_high or credit > self._sent_high + depth:
+                # Claims more than was ever sent: the device has already moved on to the sequence a
+                # command's result is about to give, or this is a frame delayed past a wrap of the
+                # 16-bit numbers (indistinguishable from a future one). Either way it says nothing.
+                self.stale_acks += 1
+                return
             if acked > self.acked:
                 for _ in range(acked - self.acked):
                     self._pending.popleft()

@@ -11,8 +11,16 @@ import pytest
 from session_harness import Lockstep
 
 from protocol.errors import DeviceFaultError, SchemaMismatchError, TransportTimeoutError
-from protocol.messages import CommandStatus, DeviceState, FaultCode, Setpoint
-from protocol.session import DeviceConfig, seq_diff
+from protocol.messages import (
+    Command,
+    CommandCode,
+    CommandResult,
+    CommandStatus,
+    DeviceState,
+    FaultCode,
+    Setpoint,
+)
+from protocol.session import DeviceConfig, DeviceEndpoint, seq_diff
 from protocol.transport import CanTransport, SerialTransport
 from protocol.transport.pty import PtyPort
 
@@ -192,3 +200,62 @@ def test_stream_over_socketcan_vcan() -> None:
     finally:
         host.close()
         device.close()
+
+
+def test_a_repeated_command_runs_once() -> None:
+    host, device = pair()
+    endpoint = DeviceEndpoint(device, DeviceConfig())
+    try:
+        endpoint.service(0)
+        host.send(Command(CommandCode.ENABLE, 1))
+        endpoint.service(1)
+        endpoint.latch(FaultCode.OVERCURRENT)
+        host.send(Command(CommandCode.CLEAR_FAULT, 2))
+        endpoint.service(2)
+        assert endpoint.faults == 0
+        endpoint.latch(FaultCode.OVERCURRENT)
+        host.send(Command(CommandCode.CLEAR_FAULT, 2))  # the same command again (a retry, a duplicate)
+        endpoint.service(3)
+        assert endpoint.faults == 1 << FaultCode.OVERCURRENT, "a repeat must not run again"
+        replies = [m for m in iter(lambda: host.recv(0.05), None) if isinstance(m, CommandResult)]
+        assert [r.seq for r in replies] == [1, 2, 2]  # the repeat is answered from the stored result
+        host.send(Command(CommandCode.CLEAR_FAULT, 1))  # an older one delivered late: ignored
+        endpoint.service(4)
+        assert endpoint.faults == 1 << FaultCode.OVERCURRENT
+    finally:
+        host.close()
+        device.close()
+
+
+def test_refused_enable_keeps_the_drive_off(rig: Lockstep) -> None:
+    rig.host.connect()
+    rig.device.latch(FaultCode.OVERCURRENT)  # latched while disabled
+    result = rig.host.enable()
+    assert result.status is CommandStatus.REFUSED and result.state is DeviceState.DISABLED
+
+
+def test_a_stale_fault_does_not_survive_a_new_session(rig: Lockstep) -> None:
+    connect(rig)
+    rig.device.latch(FaultCode.OVERCURRENT)
+    rig.run(3, pump=False)
+    with pytest.raises(DeviceFaultError):
+        rig.host.pump()
+    rig.device.faults = 0  # cleared out of band (a power cycle)
+    rig.device.state = DeviceState.HOLDING
+    info = rig.host.connect()
+    assert info.faults == 0
+    rig.run(3)  # no stale fault raised
+
+
+def test_stop_then_a_new_stream_starts_cleanly(rig: Lockstep) -> None:
+    connect(rig)
+    for k in range(20):
+        rig.host.submit(rig.now + 50 + k, (0.001 * k, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3)
+    rig.run(5)  # some accepted, none due yet
+    result = rig.host.stop()
+    assert result.state is DeviceState.HOLDING and rig.applied == []
+    assert result.next_seq == rig.device.expected_seq  # the host goes on from where the device is
+    for k in range(5):
+        rig.host.submit(rig.now + 5 + k, (1.0 + 0.001 * k, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3)
+    rig.run(20)  # all due, and within the watchdog's 20 ticks after the last
+    assert [round(sp.position[0], 3) for sp in rig.applied] == [1.0, 1.001, 1.002, 1.003, 1.004]

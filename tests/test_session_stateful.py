@@ -4,11 +4,14 @@ Host client and device endpoint run in lockstep over a python-can ``virtual`` bu
 second machine, over the serial framing on a pty pair — through fault injectors that drop,
 duplicate, reorder, delay and corrupt in both directions. Whatever the schedule:
 
-- every setpoint the device applies was submitted, and they are applied exactly once, in order;
-- the device FIFO never holds more than its depth;
+- every setpoint the device applies was submitted, and they are applied at most once, in order;
+- the host never overruns the device's credit (FIFO_OVERFLOW never latches) and never sends a
+  malformed setpoint (BAD_SETPOINT never latches);
 - the watchdog fires no earlier than its deadline and within one tick after it;
-- at the end, either everything submitted has been applied, or the session ended in a fault
-  that the host was told about.
+- STOP and CLEAR_FAULT end a stream under loss too: what was pending is dropped, never applied
+  later, and the next stream starts cleanly;
+- at the end, everything submitted since the last STOP or CLEAR_FAULT has been applied, or the
+  session ended in a fault that the host was told about.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from typing import Any
 
 import can
 import serial
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, Phase, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 from session_harness import Lockstep
@@ -59,6 +62,7 @@ class SessionMachine(RuleBasedStateMachine):
         self.faulted = False
         self.watchdog_checked = False
         self.last_target = 0
+        self.epoch = 0  # index of the first submission since the last STOP or CLEAR_FAULT
 
     @initialize(plan=plans, seed=st.integers(0, 2**32 - 1))
     def open_session(self, plan: FaultPlan, seed: int) -> None:
@@ -82,6 +86,20 @@ class SessionMachine(RuleBasedStateMachine):
             self.r.host.submit(target, (position, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3)
             self.submitted.append((target, position))
             self.last_target = max(self.last_target, target)
+
+    @precondition(lambda self: not self.faulted)
+    @rule()
+    def stop(self) -> None:
+        """End the stream (a blocking command over the lossy link)."""
+        self.r.host.stop()
+        self.epoch = len(self.submitted)
+
+    @precondition(lambda self: self.faulted)
+    @rule()
+    def clear_fault(self) -> None:
+        self.r.host.clear_fault()
+        self.faulted = False
+        self.epoch = len(self.submitted)
 
     @rule(ticks=st.integers(1, 40))
     def run(self, ticks: int) -> None:
@@ -107,6 +125,8 @@ class SessionMachine(RuleBasedStateMachine):
         if before is DeviceState.STREAMING and rig.device.faults & (1 << FaultCode.WATCHDOG):
             assert deadline <= tick <= deadline + 1, f"watchdog fired at {tick}, deadline {deadline}"
             self.watchdog_checked = True
+        assert not rig.device.faults & (1 << FaultCode.FIFO_OVERFLOW), "the host overran its credit"
+        assert not rig.device.faults & (1 << FaultCode.BAD_SETPOINT)
         if rig.device.faults:
             self.faulted = True
         try:
@@ -118,23 +138,28 @@ class SessionMachine(RuleBasedStateMachine):
     def applied_exactly_once_in_order(self) -> None:
         if self.rig is None:
             return
-        applied = self.r.applied
-        assert [sp.seq for sp in applied] == [k & 0xFFFF for k in range(len(applied))]
-        for k, sp in enumerate(applied):
+        indices = self.applied_indices()
+        assert indices == sorted(set(indices)), "applied at most once, in submission order"
+        for k, sp in zip(indices, self.r.applied, strict=True):
             assert sp.target_tick == self.submitted[k][0]
-            assert abs(sp.position[0] - self.submitted[k][1]) < 1e-9
 
-    @invariant()
-    def fifo_never_overflows(self) -> None:
-        if self.rig is not None:
-            assert len(self.r.device.fifo) <= CONFIG.fifo_depth
+    def applied_indices(self) -> list[int]:
+        """Which submissions were applied (each setpoint's θ0 position is 0.001 × its index)."""
+        indices = [round(sp.position[0] / 0.001) for sp in self.r.applied]
+        for k, sp in zip(indices, self.r.applied, strict=True):
+            assert 0 <= k < len(self.submitted) and abs(sp.position[0] - self.submitted[k][1]) < 1e-9
+        return indices
 
     def teardown(self) -> None:
         if self.rig is None:
             return
         try:
+
+            def complete() -> bool:
+                return set(range(self.epoch, len(self.submitted))) <= set(self.applied_indices())
+
             for _ in range(20_000):
-                if self.faulted or len(self.r.applied) == len(self.submitted):
+                if self.faulted or complete():
                     break
                 if self.r.now % 50 == 0:
                     self.release_delayed()
@@ -149,7 +174,7 @@ class SessionMachine(RuleBasedStateMachine):
                     self.step()
                 assert self.r.host.fault is not None or self.r.host.device_state is DeviceState.FAULT
             else:
-                assert len(self.r.applied) == len(self.submitted), "everything submitted was applied"
+                assert complete(), "everything submitted since the last stop was applied"
             self.applied_exactly_once_in_order()
         finally:
             self.close()
@@ -180,6 +205,7 @@ stateful = settings(
     stateful_step_count=30,
     deadline=None,
     derandomize=True,
+    phases=[Phase.explicit, Phase.reuse, Phase.generate],
     suppress_health_check=[HealthCheck.too_slow],
 )
 

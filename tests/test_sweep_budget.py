@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from firmware_sim.budget import CLOCK_HZ, estimate
+from firmware_sim.budget import CLOCK_HZ, estimate, while_streaming
 from firmware_sim.rig import Rig
 from firmware_sim.sweep import pose_sweep
 from protocol.robot import Robot
@@ -34,3 +34,5 @@ def test_cycle_budget(robot: Robot) -> None:
     assert 500 < budget.cycles < budget.tick_cycles // 10  # well inside a 1 kHz tick
     again = estimate(rig.controller, rig.reference, rig.encoders.read(rig.state[:3]), rig.tick)
     assert again.cycles == budget.cycles
+    busy = while_streaming(robot)  # interpolating between setpoints: the busiest path
+    assert busy.helper_calls["div"] > budget.helper_calls["div"] and busy.cycles > budget.cycles
