@@ -10,6 +10,7 @@ import os
 from dataclasses import dataclass, field
 
 import numpy as np
+from session_harness import ManualClock
 
 from firmware_sim.rig import Rig, RigConfig
 from protocol.robot import Robot
@@ -17,14 +18,6 @@ from protocol.session import HostClient
 from protocol.transport import CanTransport
 
 _channels = itertools.count()
-
-
-@dataclass
-class ManualClock:
-    now: float = 0.0
-
-    def __call__(self) -> float:
-        return self.now
 
 
 def smoothed_trajectory(
