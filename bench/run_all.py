@@ -42,7 +42,7 @@ def main() -> int:
     planner = run("bench_planner.py", "--repeats", "3" if quick else "9")
     protocol = {r["what"]: r for r in run("bench_protocol.py", "--seconds", "0.5" if quick else "2")}
     firmware = run("bench_firmware.py", "--seconds", "1" if quick else "5")
-    realtime = run("bench_realtime.py", "--seconds", "2" if quick else "10")
+    realtime = run("bench_realtime.py", "--seconds", "2" if quick else "10", "--runs", "1" if quick else "3")
     fz = fuzz(20_000 if quick else 1_000_000)
     grid01 = planner["planner_vs_mcp"][0]
     grid1 = planner["planner_vs_mcp"][1]
@@ -103,16 +103,18 @@ def main() -> int:
             "-",
         ),
         (
-            "real-time pacing at 1 kHz, lateness p99",
+            f"real-time pacing at 1 kHz, lateness p99 (worst of {realtime['runs']})",
             f"{realtime['p99_ms']:.3f} ms",
             f"bare spin: longest gap {realtime['bare_spin_longest_gap_ms']:.1f} ms",
             "-",
             "< 0.5 ms",
         ),
         (
-            "real-time pacing, overruns",
-            f"{realtime['overruns']} in {realtime['ticks']} ticks",
-            f"bare spin: {realtime['bare_spin_gaps_over_1ms']} gaps > 1 ms",
+            f"real-time pacing, overruns (worst of {realtime['runs']})",
+            f"{realtime['overruns']} in {realtime['ticks']} ticks, "
+            f"{realtime['runs_without_overrun']}/{realtime['runs']} runs with none",
+            f"tick work ≤ {realtime['longest_work_ms']:.2f} ms; "
+            f"stalls while spinning ≤ {realtime['longest_stall_ms']:.1f} ms",
             "-",
             "0",
         ),

@@ -293,18 +293,28 @@ def _fixed(sp: Setpoint) -> tuple[int, tuple[int, int, int], tuple[int, int, int
 
 @dataclass(frozen=True, slots=True)
 class TimingStats:
-    """Lateness of tick starts against their deadlines (s) and ticks that ran past the next one."""
+    """Lateness of tick starts against their deadlines (s) and ticks that ran past the next one.
+
+    ``longest_work`` is the longest time from a tick's start to the next call of ``wait`` (the
+    tick's own work, preemption during it included); ``longest_stall`` the longest gap between two
+    consecutive clock reads while spinning, when the process does nothing but read the clock — time
+    the machine took away. Overruns with ``longest_work`` under one period came from stalls.
+    """
 
     ticks: int
     p50: float
     p99: float
     max: float
     overruns: int
+    longest_work: float = 0.0
+    longest_stall: float = 0.0
 
     def line(self) -> str:
         return (
             f"{self.ticks} ticks, lateness p50 {self.p50 * 1e3:.3f} ms, p99 {self.p99 * 1e3:.3f} ms, "
-            f"max {self.max * 1e3:.3f} ms, {self.overruns} overruns"
+            f"max {self.max * 1e3:.3f} ms, {self.overruns} overruns; longest tick work "
+            f"{self.longest_work * 1e3:.3f} ms, longest stall while spinning "
+            f"{self.longest_stall * 1e3:.3f} ms"
         )
 
 
@@ -332,17 +342,29 @@ class Pacer:
         self.start = clock()
         self.lateness: list[float] = []
         self.overruns = 0
+        self.longest_work = 0.0
+        self.longest_stall = 0.0
+        self._returned: float | None = None
 
     def wait(self, k: int) -> float:
         deadline = self.start + k * self.period
         clock = self.clock
-        ahead = deadline - clock()
+        now = clock()
+        if self._returned is not None and now - self._returned > self.longest_work:
+            self.longest_work = now - self._returned
+        ahead = deadline - now
         while ahead > self.spin:
             self.sleep(min(self.slice, ahead - self.spin))
-            ahead = deadline - clock()
-        while clock() < deadline:
-            pass
-        late = clock() - deadline
+            now = clock()
+            ahead = deadline - now
+        stall = self.longest_stall
+        while now < deadline:
+            before, now = now, clock()
+            if now - before > stall:
+                stall = now - before
+        self.longest_stall = stall
+        late = now - deadline
+        self._returned = now
         self.lateness.append(late)
         if late > self.period:
             self.overruns += 1
@@ -356,6 +378,8 @@ class Pacer:
             ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))],
             ordered[-1],
             self.overruns,
+            self.longest_work,
+            self.longest_stall,
         )
 
 

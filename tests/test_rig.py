@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from rig_helpers import Bench, smoothed_trajectory, tracking_error
 
 from firmware_sim.hardware import tick_python
-from firmware_sim.rig import Rig, RigConfig, run_realtime
+from firmware_sim.rig import Pacer, Rig, RigConfig, run_realtime
 from host.grid import Grid
 from host.planning import plan
 from host.powermap import power_map
@@ -182,3 +182,39 @@ def test_realtime_mode_reports_plausible_statistics(robot: Robot) -> None:
     assert stats.ticks == 200 and rig.tick == 200
     assert 0.0 <= stats.p50 <= stats.p99 <= stats.max < 1.0
     assert stats.overruns <= stats.ticks
+
+
+class StallingClock:
+    """A clock that advances 1 µs per read and, once, jumps ``stall`` s when it passes ``at``."""
+
+    def __init__(self, at: float, stall: float) -> None:
+        self.now, self.at, self.stall = 0.0, at, stall
+
+    def __call__(self) -> float:
+        self.now += 1e-6
+        if self.now >= self.at > 0.0:
+            self.now += self.stall
+            self.at = 0.0
+        return self.now
+
+
+def test_pacer_keeps_the_timeline_through_a_stall_and_attributes_it() -> None:
+    period, work, stall = 1e-3, 0.2e-3, 3.5e-3
+    clock = StallingClock(at=10.5e-3, stall=stall)
+    pacer = Pacer(1000.0, clock, sleep=lambda s: None)
+    starts = []
+    for k in range(40):
+        pacer.wait(k)
+        starts.append(clock.now)
+        clock.now += work  # the tick's own work
+    stats = pacer.stats()
+    # The process lost the CPU while spinning for tick 11 (due 11 ms) and came back at 14 ms; ticks
+    # 11, 12 and 13 then start 3.0, 2.2 and 1.4 ms late (overruns), tick 14 0.6 ms late, and tick 15
+    # is on its original deadline: the timeline did not shift.
+    late = [start - pacer.start - k * period for k, start in enumerate(starts)]
+    assert [k for k, lt in enumerate(late) if lt > period] == [11, 12, 13]
+    assert stats.overruns == 3
+    assert stats.max == pytest.approx(stall - 0.5e-3, abs=20e-6)
+    assert all(abs(lt) < 20e-6 for lt in late[15:])
+    assert stats.longest_stall == pytest.approx(stall, abs=5e-6)
+    assert stats.longest_work == pytest.approx(work, abs=5e-6)
