@@ -9,13 +9,16 @@ markers and is produced here. ``python -m protocol.docgen`` rewrites those secti
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import enum
+import inspect
 import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
-from protocol.can_mapping import JOINT_FRAME_BASE, LATCH_FORMAT, can_id, frame_kind, to_frames
+from protocol.can_mapping import JOINT_FRAME_BASE, LATCH_FORMAT, MAX_NODE_ID, can_id, frame_kind, to_frames
 from protocol.codec import wire_kind
 from protocol.crc import crc16_seed
 from protocol.fixed import Fixed
@@ -26,6 +29,7 @@ from protocol.messages import (
     PROTOCOL_VERSION,
     SCHEMA_FINGERPRINT,
     STATE_TEXT,
+    STREAM_FENCE,
     Ack,
     AckFlags,
     Command,
@@ -163,6 +167,33 @@ def examples() -> str:
     return "\n".join(out).rstrip()
 
 
+def timing() -> str:
+    """The session's defaults, read from :class:`DeviceConfig` and :class:`HostClient` themselves."""
+    from protocol.session import DeviceConfig, HostClient  # the session imports the transports
+
+    device: dict[str, Any] = {f.name: f.default for f in dataclasses.fields(DeviceConfig)}
+    host: dict[str, Any] = {
+        n: p.default for n, p in inspect.signature(HostClient.__init__).parameters.items()
+    }
+    rate = device["control_rate_hz"]
+    rows = [
+        ("node id", f"{device['node_id']} (0..{MAX_NODE_ID})", "device, DeviceInfo"),
+        ("control rate", f"{rate} Hz (1 tick = {1000 / rate:g} ms)", "device, DeviceInfo"),
+        ("FIFO depth", f"{device['fifo_depth']} setpoints", "device, DeviceInfo"),
+        ("watchdog timeout", f"{device['watchdog_ticks']} ticks", "device, DeviceInfo"),
+        ("host timeout", f"{device['host_timeout_ticks']} ticks", "device, DeviceInfo"),
+        ("device heartbeat", f"every {device['heartbeat_ticks']} ticks", "device"),
+        ("stream fence (STOP, DISABLE, CLEAR_FAULT)", f"0x{STREAM_FENCE:x} sequence numbers", "device"),
+        ("host heartbeat", f"every {host['heartbeat_period'] * 1e3:g} ms", "host"),
+        ("retransmit timeout", f"{host['retransmit_timeout'] * 1e3:g} ms", "host"),
+        ("reply timeout × tries", f"{host['reply_timeout']:g} s × {host['retries'] + 1}", "host"),
+        ("device silent → lost", f"{host['device_timeout']:g} s", "host"),
+    ]
+    out = ["| parameter | default | where |", "|---|---|---|"]
+    out += [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    return "\n".join(out)
+
+
 def version() -> str:
     return f"Protocol version **{PROTOCOL_VERSION}**, schema fingerprint **`0x{SCHEMA_FINGERPRINT:08x}`**."
 
@@ -174,6 +205,7 @@ SECTIONS: dict[str, Callable[[], str]] = {
     "can": can_table,
     "states": lambda: enum_table(DeviceState, lambda m: STATE_TEXT[DeviceState(m)]),
     "faults": fault_table,
+    "timing": timing,
     "examples": examples,
 }
 

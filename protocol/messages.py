@@ -27,6 +27,7 @@ __all__ = [
     "REGISTRY",
     "SCHEMA_FINGERPRINT",
     "STATE_TEXT",
+    "STREAM_FENCE",
     "Ack",
     "AckFlags",
     "AnalyzerFlags",
@@ -164,6 +165,11 @@ class Layout:
     def size(self) -> int:
         return struct.calcsize(self.format)
 
+    def raw_max(self, name: str) -> int:
+        """The largest raw integer the field ``name`` carries on the wire."""
+        code = wire_kind(dict(self.items)[name]).code
+        return int(2 ** (8 * struct.calcsize(code) - code.islower()) - 1)
+
 
 M = TypeVar("M", bound="Message")
 
@@ -189,9 +195,10 @@ class Message:
 
 REGISTRY: dict[int, type[Message]] = {}
 
-HANDSHAKE_IDS = frozenset({0x01, 0x02})
-"""Hello and DeviceInfo: their layouts never change within a protocol version, and their serial CRC
-uses the standard seed, so that peers built from different schemas can still tell each other so."""
+STREAM_FENCE = 0x400
+"""How far STOP, DISABLE and CLEAR_FAULT move the device's expected setpoint sequence number on
+(more than any window a host can have in flight), so that setpoints of the ended stream still in
+flight fall behind it and are ignored."""
 
 
 def register(cls: type[M]) -> type[M]:
@@ -280,6 +287,11 @@ class DeviceInfo(Message):
     faults: int
 
 
+HANDSHAKE_IDS = frozenset({Hello.ID, DeviceInfo.ID})
+"""Hello and DeviceInfo: their layouts never change within a protocol version, and their serial CRC
+uses the standard seed, so that peers built from different schemas can still tell each other so."""
+
+
 @register
 @dataclass(frozen=True, slots=True)
 class Command(Message):
@@ -303,7 +315,8 @@ class Command(Message):
 class CommandResult(Message):
     """Device → host: the outcome of a :class:`Command`, the state it left, and the setpoint
     sequence number the device expects next (after STOP, DISABLE and CLEAR_FAULT it has moved on by
-    0x4000, so that setpoints still in flight from the ended stream are recognised as stale)."""
+    the stream fence of §7, so that setpoints still in flight from the ended stream are recognised
+    as stale)."""
 
     ID: ClassVar[int] = 0x04
     DIRECTION: ClassVar[str] = "device→host"

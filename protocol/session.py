@@ -28,10 +28,13 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from protocol.can_mapping import MAX_NODE_ID
 from protocol.errors import DeviceFaultError, SchemaMismatchError, TransportTimeoutError
 from protocol.messages import (
     FAULT_TEXT,
+    MAX_JOINTS,
     PROTOCOL_VERSION,
+    STREAM_FENCE,
     Ack,
     AckFlags,
     Command,
@@ -54,7 +57,6 @@ from protocol.transport.base import Transport
 __all__ = ["DeviceConfig", "DeviceEndpoint", "HostClient", "seq_diff"]
 
 SEQ_MOD = 1 << 16
-FENCE = 0x400  # how far STOP, DISABLE and CLEAR_FAULT move the expected sequence number on (> any window)
 LATCHED = frozenset(c for c in FaultCode if c not in (FaultCode.NONE, FaultCode.NOT_ENABLED))
 
 
@@ -76,10 +78,13 @@ class DeviceConfig:
     heartbeat_ticks: int = 100
 
     def __post_init__(self) -> None:
-        if not 1 <= self.fifo_depth <= 255:
-            raise ValueError("fifo_depth must be 1..255")
-        if not 1 <= self.joint_count <= 4:
-            raise ValueError("joint_count must be 1..4")
+        if not 0 <= self.node_id <= MAX_NODE_ID:
+            raise ValueError(f"node_id must be 0..{MAX_NODE_ID}")
+        free = Ack.HEADER.raw_max("free")  # the ack reports the free slots in this field
+        if not 1 <= self.fifo_depth <= free:
+            raise ValueError(f"fifo_depth must be 1..{free}")
+        if not 1 <= self.joint_count <= MAX_JOINTS:
+            raise ValueError(f"joint_count must be 1..{MAX_JOINTS}")
         for name in ("watchdog_ticks", "host_timeout_ticks", "heartbeat_ticks", "control_rate_hz"):
             if not 1 <= getattr(self, name) <= 0xFFFF:
                 raise ValueError(f"{name} must be 1..65535")
@@ -176,10 +181,11 @@ class DeviceEndpoint:
             self.on_clear()
 
     def _fence(self) -> None:
-        """End the stream's sequence: move the expected number on by 0x400 (retiring as many), so
-        that setpoints of the ended stream still in flight fall behind it and are ignored."""
-        self.expected_seq = (self.expected_seq + FENCE) & 0xFFFF
-        self.applied += FENCE
+        """End the stream's sequence: move the expected number on by :data:`STREAM_FENCE` (retiring
+        as many), so that setpoints of the ended stream still in flight fall behind it and are
+        ignored."""
+        self.expected_seq = (self.expected_seq + STREAM_FENCE) & 0xFFFF
+        self.applied += STREAM_FENCE
 
     def peek(self) -> Setpoint | None:
         """The next setpoint in the FIFO (for interpolation), or ``None``."""
