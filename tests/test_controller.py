@@ -7,6 +7,7 @@ from __future__ import annotations
 import ast
 import math
 from collections import deque
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,7 @@ from firmware_sim.firmware import fixedpoint as fixedpoint_module
 from firmware_sim.firmware.constants import FirmwareConstants, build_constants
 from firmware_sim.firmware.controller import Controller, Reference, from_wire
 from firmware_sim.plant import ArmParameters, ArmPlant
+from protocol.messages import ANGLE, TORQUE, VELOCITY
 from protocol.robot import Robot
 
 MAX_HOLDING_TORQUE = 0.0318  # N·m: eq. 7 at θ1 = θ2 = 0 for the paper's arm
@@ -172,7 +174,22 @@ def test_drive_limits_current_and_duty(robot: Robot) -> None:
     assert ctl.saturated & 0b011 == 0b011
 
 
-def test_wire_conversion_is_exact() -> None:
-    _, p, v, f = from_wire(7, (1000000, -1, 0), (1000, -2100, 0), (100000, 3180, -1))
-    assert p == (2**28, -268, 0) and v[0] == 2**16 and f[0] == 2**28  # −1 µrad = −268.4 Q28 counts, truncated
-    assert abs(v[1] / 2**16 + 2.1) < 2**-16 and abs(f[1] / 2**28 - 0.0318) < 2**-27
+raw32 = st.integers(-(2**31), 2**31 - 1)
+raw16 = st.integers(-(2**15), 2**15 - 1)
+
+
+@given(st.tuples(raw32, raw32, raw32), st.tuples(raw16, raw16, raw16), st.tuples(raw16, raw16, raw16))
+def test_wire_conversion_truncates_the_protocols_values(
+    p: tuple[int, int, int], v: tuple[int, int, int], f: tuple[int, int, int]
+) -> None:
+    # The reference: the protocol's definition (value = raw × scale) in exact rationals, then the
+    # firmware's Q format, truncated towards zero: a change of a wire scale cannot go unnoticed.
+    tick, qp, qv, qf = from_wire(7, p, v, f)
+    assert tick == 7
+    for raw, fixed, kind, bits in (
+        *((r, x, ANGLE, 28) for r, x in zip(p, qp, strict=True)),
+        *((r, x, VELOCITY, 16) for r, x in zip(v, qv, strict=True)),
+        *((r, x, TORQUE, 28) for r, x in zip(f, qf, strict=True)),
+    ):
+        exact = raw * Fraction(repr(kind.scale)) * 2**bits  # the scale as written, exactly
+        assert fixed == math.trunc(exact)

@@ -28,9 +28,32 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from protocol.fixed import Fixed
+from protocol.messages import ANGLE, TORQUE, VELOCITY
 from protocol.robot import Actuator, Robot
 
-__all__ = ["FirmwareConstants", "build_constants", "sine_table"]
+__all__ = [
+    "WIRE_ANGLE_PER_RAD",
+    "WIRE_TORQUE_PER_NM",
+    "WIRE_VELOCITY_PER_RAD_S",
+    "FirmwareConstants",
+    "build_constants",
+    "sine_table",
+]
+
+
+def counts_per_unit(kind: Fixed) -> int:
+    """Wire counts per unit of a protocol field (1 / scale), which must be a whole number."""
+    counts = round(1 / kind.scale)
+    if not math.isclose(counts * kind.scale, 1.0, rel_tol=1e-12):
+        raise ValueError(f"the wire scale {kind.scale!r} {kind.unit} is not 1/integer")
+    return counts
+
+
+# The setpoint's wire scales (protocol.messages), as the integers the firmware divides by.
+WIRE_ANGLE_PER_RAD = counts_per_unit(ANGLE)
+WIRE_VELOCITY_PER_RAD_S = counts_per_unit(VELOCITY)
+WIRE_TORQUE_PER_NM = counts_per_unit(TORQUE)
 
 
 def q(value: float, bits: int) -> int:

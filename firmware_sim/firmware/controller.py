@@ -15,7 +15,12 @@ from __future__ import annotations
 
 from collections import deque
 
-from firmware_sim.firmware.constants import FirmwareConstants
+from firmware_sim.firmware.constants import (
+    WIRE_ANGLE_PER_RAD,
+    WIRE_TORQUE_PER_NM,
+    WIRE_VELOCITY_PER_RAD_S,
+    FirmwareConstants,
+)
 from firmware_sim.firmware.fixedpoint import angle_to_turn, cos_q30, div, mul, sat32, sin_q30, wrap32
 
 __all__ = ["Controller", "FixedSetpoint", "Reference"]
@@ -27,13 +32,15 @@ Vector = list[int]
 
 def from_wire(target_tick: int, position_urad: tuple[int, ...], velocity_mrad_s: tuple[int, ...],
               torque_1e5: tuple[int, ...]) -> FixedSetpoint:  # fmt: skip
-    """A setpoint's raw wire integers (1 µrad, 1 mrad/s, 10 µN·m) in firmware units, exactly."""
+    """A setpoint's raw wire integers (the protocol's scales: angle, velocity, torque) in firmware
+    units, truncated towards zero."""
     p, v, f = position_urad, velocity_mrad_s, torque_1e5
+    a, w, t = WIRE_ANGLE_PER_RAD, WIRE_VELOCITY_PER_RAD_S, WIRE_TORQUE_PER_NM
     return (
         target_tick,
-        (div(p[0] << 28, 1000000), div(p[1] << 28, 1000000), div(p[2] << 28, 1000000)),
-        (div(v[0] << 16, 1000), div(v[1] << 16, 1000), div(v[2] << 16, 1000)),
-        (div(f[0] << 28, 100000), div(f[1] << 28, 100000), div(f[2] << 28, 100000)),
+        (div(p[0] << 28, a), div(p[1] << 28, a), div(p[2] << 28, a)),
+        (div(v[0] << 16, w), div(v[1] << 16, w), div(v[2] << 16, w)),
+        (div(f[0] << 28, t), div(f[1] << 28, t), div(f[2] << 28, t)),
     )
 
 
