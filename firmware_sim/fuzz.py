@@ -27,6 +27,7 @@ from protocol.framing import encode_frame
 from protocol.messages import (
     PROTOCOL_VERSION,
     SCHEMA_FINGERPRINT,
+    VELOCITY,
     Command,
     CommandCode,
     Hello,
@@ -77,7 +78,7 @@ def fuzz(n: int, seed: int = 0, robot: Robot | None = None) -> FuzzReport:
             lo, hi = bounds[j]
             if (
                 not lo - 1e-6 <= sp.position[j] <= hi + 1e-6
-                or abs(sp.velocity[j]) > lim.velocity_rad_s * 1.05 + 1e-3
+                or abs(sp.velocity[j]) > lim.velocity_rad_s + VELOCITY.scale / 2
             ):
                 report.violations.append(f"accepted out-of-limit setpoint {sp}")
 

@@ -256,7 +256,7 @@ class Rig:
         for j in range(3):
             if not k.position_min_q28[j] <= p[j] <= k.position_max_q28[j]:
                 return FaultCode.POSITION_LIMIT
-            if abs(v[j]) > k.velocity_limit_q16 * 105 // 100:  # 5% margin for the trajectory's rounding
+            if abs(v[j]) > k.velocity_limit_q16:  # as the wire carries it: to 1 mrad/s
                 return FaultCode.VELOCITY_LIMIT
         return None
 

@@ -17,7 +17,7 @@ from firmware_sim.rig import Pacer, Rig, RigConfig, run_realtime
 from host.grid import Grid
 from host.planning import plan
 from host.powermap import power_map
-from protocol.messages import DeviceState, FaultCode, Setpoint
+from protocol.messages import VELOCITY, DeviceState, FaultCode, Setpoint
 from protocol.robot import Robot
 
 angle = st.floats(-3.0, 3.0)
@@ -169,10 +169,19 @@ def test_setpoints_beyond_limits_are_refused(robot: Robot) -> None:
         is FaultCode.POSITION_LIMIT
     )
     assert rig._validate(Setpoint(0, 0, (0.0, -0.1, 0.0), (0.0,) * 3, (0.0,) * 3)) is FaultCode.POSITION_LIMIT
-    assert (
-        rig._validate(Setpoint(0, 0, (0.0, 1.0, 0.0), (0.0, 3.0, 0.0), (0.0,) * 3))
-        is FaultCode.VELOCITY_LIMIT
-    )
+    vmax = robot.limits.velocity_rad_s
+    count = VELOCITY.scale  # the wire's resolution
+    for j in range(3):
+        for sign in (1.0, -1.0):
+            at_limit = [0.0, 0.0, 0.0]
+            at_limit[j] = sign * vmax
+            assert rig._validate(Setpoint(0, 0, (0.0, 1.0, 0.0), tuple(at_limit), (0.0,) * 3)) is None
+            beyond = [0.0, 0.0, 0.0]
+            beyond[j] = sign * (vmax + count)  # one wire count over the limit
+            assert (
+                rig._validate(Setpoint(0, 0, (0.0, 1.0, 0.0), tuple(beyond), (0.0,) * 3))
+                is FaultCode.VELOCITY_LIMIT
+            )
 
 
 def test_realtime_mode_reports_plausible_statistics(robot: Robot) -> None:
