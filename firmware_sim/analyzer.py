@@ -36,6 +36,7 @@ class AnalyzerConfig:
     auto_range: bool = True
     voltage_range: float = 15.0
     current_range: float = 0.5
+    keep_readings: int | None = None  # readings kept in :attr:`PowerAnalyzer.readings`; None: all
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,6 +139,9 @@ class PowerAnalyzer:
             self.power_range, over, self.config.auto_range,
         )  # fmt: skip
         self.readings.append(reading)
+        keep = self.config.keep_readings
+        if keep is not None and len(self.readings) > 2 * keep:  # trimmed now and then: amortised O(1)
+            del self.readings[:-keep]
         if self.config.auto_range:
             self.voltage_range = _next_range(VOLTAGE_RANGES, self.voltage_range, self._peak_u)
             self.current_range = _next_range(CURRENT_RANGES, self.current_range, self._peak_i)

@@ -23,7 +23,10 @@ import time
 from collections.abc import Sequence
 from types import FrameType
 
-from firmware_sim.rig import Pacer, Rig, RigConfig
+from firmware_sim.analyzer import AnalyzerConfig
+from firmware_sim.errors import SimConfigError
+from firmware_sim.rig import Pacer, Rig, RigConfig, check_initial_pose
+from protocol.can_mapping import MAX_NODE_ID
 from protocol.errors import ProtocolError
 from protocol.messages import FaultCode
 from protocol.robot import load_robot
@@ -113,14 +116,25 @@ def serve_command(args: argparse.Namespace) -> int:
     try:
         t1, t2 = (float(v) for v in args.initial.split(","))
     except ValueError:
-        raise ValueError(f"--initial: expected 'θ1,θ2' in degrees, got {args.initial!r}") from None
+        raise SimConfigError(f"--initial: expected 'θ1,θ2' in degrees, got {args.initial!r}") from None
+    try:
+        check_initial_pose(robot, (0.0, t1, t2))
+    except SimConfigError as exc:
+        raise SimConfigError(f"--initial: {exc}") from None
+    if not 0 <= args.node <= MAX_NODE_ID:
+        raise SimConfigError(f"--node: {args.node} is not a node id 0..{MAX_NODE_ID}")
     if args.telemetry_every < 1:
-        raise ValueError("--telemetry-every: must be at least 1")
+        raise SimConfigError("--telemetry-every: must be at least 1")
+    if not (math.isfinite(args.status_every) and args.status_every >= 0):
+        raise SimConfigError(f"--status-every: expected seconds ≥ 0, got {args.status_every:g}")
+    if not args.duration > 0:  # NaN fails too; inf is the default (until stopped)
+        raise SimConfigError(f"--duration: expected seconds > 0, got {args.duration:g}")
     transport, where = open_link(args)
     config = RigConfig(
         initial_deg=(0.0, t1, t2),
         telemetry_ticks=args.telemetry_every,
         device=DeviceConfig(node_id=args.node),
+        analyzer=AnalyzerConfig(keep_readings=1200),  # the last minute; the host has them all
     )
     rig = Rig(robot, transport, config)
     rig.log_digest = False
@@ -169,8 +183,8 @@ def status(rig: Rig, pacer: Pacer | None, elapsed: float) -> str:
         f"t={elapsed:7.2f} s tick {rig.tick} {ep.state.name} faults {','.join(faults) or 'none'} "
         f"applied {ep.applied} θ=({math.degrees(rig.state[1]):.1f}°, {math.degrees(rig.state[2]):.1f}°)"
     )
-    if pacer is not None and pacer.lateness:
-        recent = sorted(pacer.lateness[-1000:])
+    if pacer is not None and pacer.recent:
+        recent = sorted(pacer.recent)
         line += (
             f" lateness p99 {recent[int(0.99 * (len(recent) - 1))] * 1e3:.3f} ms overruns {pacer.overruns}"
         )

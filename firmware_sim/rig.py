@@ -26,13 +26,15 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
-import statistics
 import struct
 import time
+from array import array
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from firmware_sim.analyzer import AnalyzerConfig, PowerAnalyzer, Reading
+from firmware_sim.errors import SimConfigError
 from firmware_sim.firmware.constants import FirmwareConstants, build_constants
 from firmware_sim.firmware.controller import Controller, Reference, from_wire
 from firmware_sim.hardware import Hardware
@@ -54,7 +56,9 @@ from protocol.robot import Actuator, Robot
 from protocol.session import DeviceConfig, DeviceEndpoint
 from protocol.transport.base import Transport
 
-__all__ = ["Pacer", "Rig", "RigConfig", "TimingStats", "run_realtime"]
+__all__ = ["Pacer", "Rig", "RigConfig", "TimingStats", "check_initial_pose", "run_realtime"]
+
+HISTOGRAM_BINS = 100_000  # the pacer's lateness histogram: 1 µs bins, up to 100 ms
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,6 +98,7 @@ class Rig:
         self.robot = robot
         self.config = cfg = config or RigConfig()
         self.actuator = a = actuator or robot.actuator
+        check_initial_pose(robot, cfg.initial_deg)
         plant_rate = float(cfg.rate_hz * cfg.substeps)
         if cfg.analyzer.sample_rate_hz != plant_rate:  # the analyzer samples at every plant step
             cfg = self.config = dataclasses.replace(
@@ -281,6 +286,18 @@ class Rig:
         return self._digest.hexdigest()
 
 
+def check_initial_pose(robot: Robot, initial_deg: tuple[float, float, float]) -> None:
+    """Raise :class:`SimConfigError` unless every joint of ``initial_deg`` is inside its limits."""
+    lim = robot.limits
+    for name, value, (lo, hi) in zip(
+        ("θ0", "θ1", "θ2"), initial_deg, (lim.theta0_deg, lim.theta1_deg, lim.theta2_deg), strict=True
+    ):
+        if not (math.isfinite(value) and lo <= value <= hi):
+            raise SimConfigError(
+                f"initial pose: {name} = {value:g}° is outside the joint limits [{lo:g}°, {hi:g}°]"
+            )
+
+
 def _fixed(sp: Setpoint) -> tuple[int, tuple[int, int, int], tuple[int, int, int], tuple[int, int, int]]:
     """Wire integers of a decoded setpoint (exactly what the frame carried), in firmware units."""
     return from_wire(
@@ -340,7 +357,13 @@ class Pacer:
         self.period = 1.0 / rate_hz
         self.clock, self.sleep, self.spin, self.slice = clock, sleep, spin, slice_s
         self.start = clock()
-        self.lateness: list[float] = []
+        # Lateness in a histogram of 1 µs bins (as cyclictest keeps it): memory stays bounded however
+        # long the controller serves; beyond the last bin only the count and the maximum are kept.
+        self.histogram = array("Q", bytes(8 * HISTOGRAM_BINS))
+        self.beyond = 0
+        self.ticks = 0
+        self.max_late = 0.0
+        self.recent: deque[float] = deque(maxlen=1000)  # the last second's lateness, for status lines
         self.overruns = 0
         self.longest_work = 0.0
         self.longest_stall = 0.0
@@ -365,18 +388,37 @@ class Pacer:
         self.longest_stall = stall
         late = now - deadline
         self._returned = now
-        self.lateness.append(late)
+        self.ticks += 1
+        self.recent.append(late)
+        if late > self.max_late:
+            self.max_late = late
+        b = int(late * 1e6)
+        if b < HISTOGRAM_BINS:
+            self.histogram[b] += 1
+        else:
+            self.beyond += 1
         if late > self.period:
             self.overruns += 1
         return late
 
+    def quantile(self, p: float) -> float:
+        """The ``p`` quantile of lateness so far (s), to the histogram's 1 µs (upper bin edge)."""
+        if self.ticks == 0:
+            return 0.0
+        rank = min(self.ticks, max(1, math.ceil(p * self.ticks)))
+        seen = 0
+        for b, n in enumerate(self.histogram):
+            seen += n
+            if seen >= rank:
+                return min((b + 1) * 1e-6, self.max_late)
+        return self.max_late
+
     def stats(self) -> TimingStats:
-        ordered = sorted(self.lateness) or [0.0]
         return TimingStats(
-            len(self.lateness),
-            statistics.median(ordered),
-            ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))],
-            ordered[-1],
+            self.ticks,
+            self.quantile(0.5),
+            self.quantile(0.99),
+            self.max_late,
             self.overruns,
             self.longest_work,
             self.longest_stall,

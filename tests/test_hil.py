@@ -164,3 +164,29 @@ def test_controller_killed_gives_a_clear_error_and_keeps_the_recording(tmp_path:
     if link == "slcan":
         frames = list(can.LogReader(str(log)))
         assert len(frames) > 500 and all(f.arbitration_id <= 0x7FF for f in frames)
+
+
+@pytest.mark.parametrize(
+    ("args", "flag"),
+    [
+        (["--initial", "inf,0"], "--initial"),
+        (["--initial", "nan,0"], "--initial"),
+        (["--initial", "500,0"], "--initial"),
+        (["--initial", "0,-181"], "--initial"),
+        (["--initial", "1,2,3"], "--initial"),
+        (["--node", "300"], "--node"),
+        (["--node", "-1"], "--node"),
+        (["--duration", "-1"], "--duration"),
+        (["--status-every", "nan"], "--status-every"),
+        (["--telemetry-every", "0"], "--telemetry-every"),
+    ],
+)
+def test_serve_refuses_bad_arguments_before_opening_a_port(
+    args: list[str], flag: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from firmware_sim.cli import main as serve_main
+
+    assert serve_main(["serve", "--serial", "pty", "--duration", "0.01", *args]) == 1
+    out, err = capsys.readouterr()
+    assert err.startswith(f"error: {flag}:") and err.count("\n") == 1, err
+    assert "serial:" not in out  # refused before any port was created

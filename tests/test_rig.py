@@ -227,3 +227,53 @@ def test_pacer_keeps_the_timeline_through_a_stall_and_attributes_it() -> None:
     assert all(abs(lt) < 20e-6 for lt in late[15:])
     assert stats.longest_stall == pytest.approx(stall, abs=5e-6)
     assert stats.longest_work == pytest.approx(work, abs=5e-6)
+
+
+def test_pacer_quantiles_match_exact_order_statistics_to_one_microsecond() -> None:
+    # Lateness drawn from a known list by a scripted clock; the histogram's quantiles against the
+    # exact order statistics of that list (statistics.quantiles is the independent reference).
+    import random
+    import statistics
+
+    rng = random.Random(7)
+    wanted = [rng.expovariate(1 / 40e-6) for _ in range(5000)]  # mean 40 µs, long tail
+    clock = ManualClockFor(wanted, period=1e-3)
+    pacer = Pacer(1000.0, clock, sleep=lambda s: None, spin=0.0)
+    for k in range(len(wanted)):
+        pacer.wait(k)
+    stats = pacer.stats()
+    exact = sorted(wanted)
+    assert stats.ticks == len(wanted) and stats.max == pytest.approx(exact[-1], abs=1e-9)
+    assert abs(stats.p50 - statistics.median(exact)) <= 1.01e-6
+    assert abs(stats.p99 - exact[int(0.99 * len(exact)) - 1]) <= 1.01e-6
+    assert len(pacer.histogram) * 8 == 800_000  # bounded, however many ticks
+
+
+class ManualClockFor:
+    """Returns each tick's deadline plus the wanted lateness once the pacer starts waiting."""
+
+    def __init__(self, lateness: list[float], period: float) -> None:
+        self.lateness, self.period, self.k, self.reads = lateness, period, 0, 0
+
+    def __call__(self) -> float:
+        self.reads += 1
+        if self.reads == 1:
+            return 0.0  # the pacer's start
+        if self.reads % 2 == 0:
+            return self.k * self.period - 1e-9  # entering wait(k): just before the deadline
+        late = self.k * self.period + self.lateness[self.k]
+        self.k += 1
+        return late
+
+
+def test_analyzer_keeps_a_bounded_history_when_asked(robot: Robot) -> None:
+    from firmware_sim.analyzer import AnalyzerConfig
+
+    rig = Rig(robot, None, RigConfig(analyzer=AnalyzerConfig(keep_readings=10)))
+    full = Rig(robot, None)
+    for r in (rig, full):
+        r.enable()
+        for _ in range(3000):  # 60 readings at 20 Hz
+            r.step()
+    assert 10 <= len(rig.analyzer.readings) <= 20 and len(full.analyzer.readings) == 60
+    assert rig.analyzer.readings[-10:] == full.analyzer.readings[-10:]  # the newest, unchanged
