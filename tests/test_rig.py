@@ -66,10 +66,12 @@ def test_energy_balances(robot: Robot) -> None:
     quiescent = rig.actuator.supply_v * rig.actuator.quiescent_a * seconds
     # electrical: what the supply gave the motors is copper loss plus mechanical power at the shafts
     assert e.supply - quiescent == pytest.approx(e.copper + e.shaft, rel=1e-9)
+    # the gearbox: τ_joint = N·η·kt·i and ω_motor = N·ω_joint, so the joints receive η of the shaft
+    # power (η both ways, as the motor model states); the rest is the gearbox's loss
+    assert e.copper > 0 and abs(e.shaft) > 1e-3 * e.supply
+    assert e.joint == pytest.approx(rig.actuator.efficiency * e.shaft, rel=1e-9)
     # mechanical: work at the joints went into the arm's energy and friction
     assert e.joint == pytest.approx((ke1 + pe1) - (ke0 + pe0) + e.friction, abs=1e-6 * e.supply)
-    # the gearbox took (1 − η) of the shaft power while driving
-    assert e.copper > 0 and e.shaft != 0
 
 
 def test_analyzer_within_its_accuracy(robot: Robot) -> None:
