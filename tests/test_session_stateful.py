@@ -22,7 +22,7 @@ from typing import Any
 
 import can
 import serial
-from hypothesis import HealthCheck, Phase, settings
+from hypothesis import HealthCheck, Phase, event, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 from session_harness import Lockstep
@@ -60,9 +60,9 @@ class SessionMachine(RuleBasedStateMachine):
         self.rig: Lockstep | None = None
         self.submitted: list[tuple[int, float]] = []  # (target tick, position of joint 0)
         self.faulted = False
-        self.watchdog_checked = False
         self.last_target = 0
         self.epoch = 0  # index of the first submission since the last STOP or CLEAR_FAULT
+        self.dropped: set[int] = set()  # submissions a STOP or CLEAR_FAULT ended before they applied
 
     @initialize(plan=plans, seed=st.integers(0, 2**32 - 1))
     def open_session(self, plan: FaultPlan, seed: int) -> None:
@@ -92,13 +92,19 @@ class SessionMachine(RuleBasedStateMachine):
     def stop(self) -> None:
         """End the stream (a blocking command over the lossy link)."""
         self.r.host.stop()
-        self.epoch = len(self.submitted)
+        self.end_stream()
 
     @precondition(lambda self: self.faulted)
     @rule()
     def clear_fault(self) -> None:
         self.r.host.clear_fault()
         self.faulted = False
+        self.end_stream()
+
+    def end_stream(self) -> None:
+        """The device has answered STOP or CLEAR_FAULT: what it had not applied is gone for good."""
+        applied = set(self.applied_indices())
+        self.dropped |= set(range(self.epoch, len(self.submitted))) - applied
         self.epoch = len(self.submitted)
 
     @rule(ticks=st.integers(1, 40))
@@ -124,7 +130,7 @@ class SessionMachine(RuleBasedStateMachine):
         rig.tick()
         if before is DeviceState.STREAMING and rig.device.faults & (1 << FaultCode.WATCHDOG):
             assert deadline <= tick <= deadline + 1, f"watchdog fired at {tick}, deadline {deadline}"
-            self.watchdog_checked = True
+            event("watchdog fired while streaming")
         assert not rig.device.faults & (1 << FaultCode.FIFO_OVERFLOW), "the host overran its credit"
         assert not rig.device.faults & (1 << FaultCode.BAD_SETPOINT)
         if rig.device.faults:
@@ -140,6 +146,7 @@ class SessionMachine(RuleBasedStateMachine):
             return
         indices = self.applied_indices()
         assert indices == sorted(set(indices)), "applied at most once, in submission order"
+        assert not self.dropped & set(indices), "a setpoint of a stopped stream was applied later"
         for k, sp in zip(indices, self.r.applied, strict=True):
             assert sp.target_tick == self.submitted[k][0]
 
