@@ -6,9 +6,12 @@ from __future__ import annotations
 
 import json
 import os
+import queue
+import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,17 +22,23 @@ import pytest
 from host.cli import main
 from host.recording import read_samples
 from protocol.errors import DeviceFaultError
-from protocol.messages import DeviceState, FaultCode
+from protocol.messages import STREAM_FENCE, DeviceState, FaultCode
 from protocol.session import HostClient
 from protocol.transport import CanTransport, SerialTransport
 
 MOVE = ["--start", "0,0", "--goal", "90,0", "--method", "equal-time", "--compare", "linear"]
 
 
+STATUS = re.compile(r"tick (\d+) (\w+) faults (\S+) applied (\d+)")
+
+
 class Served:
+    """``armsim-device serve`` in a subprocess; its status lines (10 a second) are read in the
+    background so that tests act on what the controller reports, not on guessed sleeps."""
+
     def __init__(self, *args: str) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "firmware_sim", "serve", *args, "--status-every", "0"],
+            [sys.executable, "-m", "firmware_sim", "serve", *args, "--status-every", "0.1"],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -38,12 +47,36 @@ class Served:
         first = self.proc.stdout.readline().strip()  # "serial: /dev/pts/N" or "slcan: /dev/pts/M"
         self.kind, _, self.port = first.partition(": ")
         assert self.port.startswith("/dev/"), first
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.output: list[str] = []
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.output.append(line)
+            self.lines.put(line)
+
+    def wait_for(self, state: str, applied: int = 0, timeout: float = 20.0) -> re.Match[str]:
+        """Block until a status line shows ``state`` with at least ``applied`` setpoints applied."""
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                line = self.lines.get(timeout=left)
+            except queue.Empty:
+                break
+            m = STATUS.search(line)
+            if m and m.group(2) == state and int(m.group(4)) >= applied:
+                return m
+        raise AssertionError(f"no status {state} with {applied} applied within {timeout} s")
 
     def stop(self) -> str:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
-        out, _ = self.proc.communicate(timeout=10)
-        return out
+        self.proc.wait(timeout=10)
+        self.reader.join(timeout=5)
+        return "".join(self.output)
 
 
 @pytest.fixture
@@ -112,10 +145,11 @@ def test_host_killed_mid_stream_leaves_the_arm_held_and_the_fault_latched(serial
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    time.sleep(1.2)  # mid-way through the first path
+    serial_device.wait_for("STREAMING", applied=40)  # mid-way through the first path
     host.send_signal(signal.SIGKILL)
     host.wait()
-    time.sleep(0.5)  # the watchdog's 100 ms and more
+    fault = serial_device.wait_for("FAULT", timeout=5.0)  # the watchdog's 100 ms
+    assert "WATCHDOG" in fault.group(3)
     link = SerialTransport.open(url=serial_device.port)
     try:
         client = HostClient(link)
@@ -152,7 +186,9 @@ def test_controller_killed_gives_a_clear_error_and_keeps_the_recording(tmp_path:
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(2.6)  # the first path has finished (about 1.5 s), the second is under way
+    # The first path has ended (its STOP fenced the sequence on by STREAM_FENCE) and the host has
+    # gone on: the second is under way, or the move to its start.
+    served.wait_for("STREAMING", applied=STREAM_FENCE + 10)
     os.kill(served.proc.pid, signal.SIGKILL)
     served.proc.wait()
     _, err = host.communicate(timeout=15)
