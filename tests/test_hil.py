@@ -4,7 +4,9 @@ interface; the paper's move end to end; and SIGKILL of either side."""
 
 from __future__ import annotations
 
+import inspect
 import json
+import math
 import os
 import queue
 import re
@@ -19,10 +21,13 @@ from pathlib import Path
 import can
 import pytest
 
+from firmware_sim.firmware.constants import build_constants
+from firmware_sim.rig import RigConfig
 from host.cli import main
 from host.recording import read_samples
 from protocol.errors import DeviceFaultError
 from protocol.messages import STREAM_FENCE, DeviceState, FaultCode
+from protocol.robot import load_robot
 from protocol.session import HostClient
 from protocol.transport import CanTransport, SerialTransport
 
@@ -150,6 +155,11 @@ def test_host_killed_mid_stream_leaves_the_arm_held_and_the_fault_latched(serial
     host.wait()
     fault = serial_device.wait_for("FAULT", timeout=5.0)  # the watchdog's 100 ms
     assert "WATCHDOG" in fault.group(3)
+    # Then it decelerates (from at most the velocity limit, at the hold deceleration) and the
+    # critically damped loop settles (a few 1/ωn): after that the arm must be still.
+    hold = inspect.signature(build_constants).parameters["hold_deceleration"].default
+    settle = load_robot().limits.velocity_rad_s / hold + 5 / (2 * math.pi * RigConfig().natural_frequency_hz)
+    time.sleep(settle)
     link = SerialTransport.open(url=serial_device.port)
     try:
         client = HostClient(link)
