@@ -204,3 +204,24 @@ def test_spy_url_and_argument_helpers(tmp_path: Path, channel: str) -> None:
     args = parser.parse_args(["--channel", channel, "--node", "3"])
     with can_transport.from_arguments(args) as a, can_transport.from_arguments(args) as b:
         assert a.node_id == 3 and exchange(a, b, SAMPLES[:2]) == SAMPLES[:2]
+
+
+def test_a_poll_reads_no_clock(monkeypatch: pytest.MonkeyPatch) -> None:
+    # The device endpoint polls every tick and must be driven by ticks alone: a poll may not read
+    # the wall clock (a blocking wait may, to bound itself).
+    import protocol.transport.base as base
+
+    class NoClock:
+        @staticmethod
+        def monotonic() -> float:
+            raise AssertionError("recv(timeout=0) read the clock")
+
+    a = SerialTransport.open(url="loop://")
+    try:
+        monkeypatch.setattr(base, "time", NoClock)
+        assert a.recv(0) is None
+        a.send(Heartbeat(0, DeviceState.HOLDING, 0))
+        assert isinstance(a.recv(0), Heartbeat)
+    finally:
+        monkeypatch.undo()
+        a.close()

@@ -61,6 +61,12 @@ class Transport(ABC):
             return self._inbox.popleft()
         if self._closed:
             raise TransportClosedError("transport is closed")
+        if timeout == 0:  # a poll (the device's, every tick): one look, and no clock read
+            self._inbox.extend(self._recv_raw(0.0))
+            if self._inbox:
+                self.received += 1
+                return self._inbox.popleft()
+            return None
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             remaining = 0.1 if deadline is None else max(0.0, deadline - time.monotonic())
