@@ -105,13 +105,15 @@ def main() -> int:
     pty_device.close()
 
     codec = codec_rate(args.seconds)
+    can_what = f"1 Mbit/s CAN, {len(to_frames(SAMPLE, 1, 0))} frames/setpoint"
+    uart_what = f"1 Mbaud UART, {len(encode_frame(SAMPLE.ID, 1, SAMPLE.encode(), 0))}-byte frame"
     rows: list[dict[str, Any]] = [
         {"what": "setpoint encode+decode", "ours": codec, "unit": "msg/s", "target": 200_000,
          "limit": None, "limit_what": "-"},
         {"what": "streaming, virtual CAN bus", "ours": can_rate, "unit": "setpoints/s", "target": 5_000,
-         "limit": can_limit(), "limit_what": "1 Mbit/s CAN, 4 frames/setpoint", "retransmissions": can_retx},
+         "limit": can_limit(), "limit_what": can_what, "retransmissions": can_retx},
         {"what": "streaming, pty + serial framing", "ours": pty_rate, "unit": "setpoints/s", "target": 5_000,
-         "limit": uart_limit(), "limit_what": "1 Mbaud UART, 36-byte frame", "retransmissions": pty_retx},
+         "limit": uart_limit(), "limit_what": uart_what, "retransmissions": pty_retx},
     ]  # fmt: skip
     if args.json:
         print(json.dumps(rows))

@@ -22,7 +22,6 @@ from protocol.messages import MAX_JOINTS, SCHEMA_FINGERPRINT, Layout, Message, S
 __all__ = ["DEFAULT_DBC", "dbc_text"]
 
 DEFAULT_DBC = Path(__file__).parent / "data" / "armsim.dbc"
-_SIZES = {"b": 8, "B": 8, "h": 16, "H": 16, "i": 32, "I": 32, "q": 64, "Q": 64}
 
 
 def _fmt(value: float) -> str:
@@ -33,7 +32,7 @@ def _signals(layout: Layout, receiver: str, start_byte: int = 0) -> Iterable[str
     offset = start_byte * 8
     for name, kind in layout.items:
         wire = wire_kind(kind)
-        bits = _SIZES[wire.code]
+        bits = wire.bits
         sign = "-" if wire.code.islower() else "+"
         if isinstance(kind, Fixed):
             factor, unit = kind.scale, kind.unit.replace("·", "*")  # DBC files are ASCII

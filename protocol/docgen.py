@@ -21,7 +21,7 @@ from typing import Any
 from protocol.can_mapping import JOINT_FRAME_BASE, LATCH_FORMAT, MAX_NODE_ID, can_id, frame_kind, to_frames
 from protocol.codec import wire_kind
 from protocol.crc import crc16_seed
-from protocol.fixed import Fixed
+from protocol.fixed import Fixed, Int
 from protocol.framing import encode_frame
 from protocol.messages import (
     FAULT_TEXT,
@@ -47,14 +47,18 @@ from protocol.messages import (
 __all__ = ["DOCUMENT", "SECTIONS", "render", "update"]
 
 DOCUMENT = Path(__file__).resolve().parent.parent / "docs" / "PROTOCOL.md"
-_TYPE = {"b": "i8", "B": "u8", "h": "i16", "H": "u16", "i": "i32", "I": "u32", "q": "i64", "Q": "u64"}
+
+
+def _type(wire: Int | Fixed) -> str:
+    """``i16``, ``u8``, …: the field's integer type."""
+    return f"{'i' if wire.signed else 'u'}{wire.bits}"
 
 
 def _field_rows(layout: Layout, start: int) -> list[str]:
     rows, offset = [], start
     for name, kind in layout.items:
         wire = wire_kind(kind)
-        size = int(_TYPE[wire.code][1:]) // 8
+        size = wire.bits // 8
         if isinstance(kind, Fixed):
             lo, hi = kind.value_range
             meaning = f"{kind.scale:g} {kind.unit} per count, {lo:g} … {hi:g}" + (
@@ -66,7 +70,7 @@ def _field_rows(layout: Layout, start: int) -> list[str]:
             meaning = ", ".join(f"{int(m)} = {m.name}" for m in kind)
         else:
             meaning = wire.unit if hasattr(wire, "unit") and wire.unit else "integer"
-        rows.append(f"| {offset} | `{name}` | {_TYPE[wire.code]} | {meaning} |")
+        rows.append(f"| {offset} | `{name}` | {_type(wire)} | {meaning} |")
         offset += size
     return rows
 
