@@ -1,13 +1,22 @@
 """The error tree of the ``host`` package.
 
-::
+Everything this package raises on bad input, a failed stream or a bad file derives from
+:class:`HostError` (the link's own failures are the ``protocol`` package's ``ProtocolError``)::
 
     HostError
-     └── PlanningError
-          ├── GridError (also ValueError)   a step that does not divide the range, a point off
-          │                                 the grid or outside the joint limits
-          └── NoPathError                   start and goal are not connected (cannot happen on a
-                                            full 8-connected grid; kept for masked maps)
+     ├── CliError (also ValueError)         a bad command-line value found after parsing; the message
+     │                                      names the argument
+     ├── PlanningError
+     │    ├── GridError (also ValueError)   a step that does not divide the range or makes too many
+     │    │                                 nodes, a point off the grid or outside the joint limits
+     │    └── NoPathError                   start and goal are not connected (cannot happen on a
+     │                                      full 8-connected grid; kept for masked maps)
+     ├── TrajectoryError (also ValueError)  limits that cannot be met (not finite, not positive, an
+     │                                      acceleration too low to ramp up), a malformed path
+     ├── StreamError                        a stream could not be completed (the device faulted or
+     │                                      fell silent, the link failed)
+     └── RecordingError                     a recording that cannot be written, or a file that is not
+                                            a readable armsim recording
 """
 
 from __future__ import annotations
@@ -15,6 +24,10 @@ from __future__ import annotations
 
 class HostError(Exception):
     """Base class of every error the host package raises."""
+
+
+class CliError(HostError, ValueError):
+    """A bad command-line value found after parsing; the message names the argument."""
 
 
 class PlanningError(HostError):
@@ -27,3 +40,15 @@ class GridError(PlanningError, ValueError):
 
 class NoPathError(PlanningError):
     """No path joins start and goal."""
+
+
+class TrajectoryError(HostError, ValueError):
+    """Limits that cannot be met or a malformed path."""
+
+
+class StreamError(HostError):
+    """The stream could not be completed (the device stopped answering or reported a fault)."""
+
+
+class RecordingError(HostError):
+    """A recording that cannot be written, or a file that is not a readable armsim recording."""

@@ -17,7 +17,13 @@ import numpy as np
 from host.errors import GridError
 from protocol.robot import Robot
 
-__all__ = ["Grid", "exact_decimal"]
+__all__ = ["MAX_NODES", "Grid", "exact_decimal"]
+
+# The most nodes a grid may have. Planning peaks at about 17 bytes per node (the float64 map, the
+# search's float64 costs so far and a state byte: 431 MiB measured for `armhost plan` at 0.05° on
+# the default 180° × 360° grid, 3601 × 7201 = 26 M nodes), so this keeps a plan under 1 GB of memory
+# while still allowing 0.05° on the default grid; a finer step is refused before anything is allocated.
+MAX_NODES = 50_000_000
 
 
 def exact_decimal(value: float | int | str | Fraction, what: str) -> Fraction:
@@ -48,7 +54,8 @@ class Grid:
         theta2_deg: tuple[float | Fraction, float | Fraction],
         step_deg: float | str | Fraction,
     ) -> Grid:
-        """Build a grid; raises :class:`GridError` if the step is not positive or does not divide."""
+        """Build a grid; raises :class:`GridError` if the step is not positive, does not divide,
+        or makes more than :data:`MAX_NODES` nodes."""
         step = exact_decimal(step_deg, "step")
         if step <= 0:
             raise GridError(f"step: must be positive, got {float(step):g}°")
@@ -61,7 +68,14 @@ class Grid:
                     f"step: {float(step):g}° does not divide the {name} range "
                     f"[{float(lo):g}°, {float(hi):g}°]"
                 )
-        return cls(bounds[0], bounds[1], bounds[2], bounds[3], step)
+        grid = cls(bounds[0], bounds[1], bounds[2], bounds[3], step)
+        rows, cols = grid.shape
+        if rows * cols > MAX_NODES:
+            raise GridError(
+                f"step: {float(step):g}° makes a {rows} × {cols} grid of {rows * cols:,} nodes, more than "
+                f"the {MAX_NODES:,} a plan may use (memory); use a coarser step"
+            )
+        return grid
 
     @classmethod
     def for_robot(cls, robot: Robot, step_deg: float | str | Fraction | None = None) -> Grid:

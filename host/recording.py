@@ -25,8 +25,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from host.errors import HostError
-from host.streaming import PathSamples
+from host.errors import RecordingError
+from host.streaming import HOLD_S, PathSamples
 
 if TYPE_CHECKING:
     from host.cli.run import RunResult
@@ -56,10 +56,6 @@ _SCALARS = (
     "applied",
     "retransmissions",
 )
-
-
-class RecordingError(HostError):
-    """A file that is not a readable armsim recording."""
 
 
 def _time(ticks: np.ndarray, rate: float, offset: int) -> rr.TimeColumn:
@@ -114,10 +110,25 @@ def blueprint(methods: list[str]) -> rrb.Blueprint:
 
 
 def record(path: str | Path, result: RunResult) -> None:
-    """Write ``result`` to ``path`` as a Rerun recording with its blueprint embedded."""
+    """Write ``result`` to ``path`` as a Rerun recording with its blueprint embedded; raises
+    :class:`RecordingError` if the file cannot be written."""
     methods = [s.method for s in result.samples]
     rec = rr.RecordingStream("armsim", recording_id=f"armsim-run-{'-'.join(methods)}")
-    rec.save(str(path), default_blueprint=blueprint(methods))
+    try:
+        try:  # rerun's file sink reports I/O failures as RuntimeError
+            rec.save(str(path), default_blueprint=blueprint(methods))
+        except (RuntimeError, OSError) as exc:
+            raise RecordingError(f"cannot write {path}: {exc}") from exc
+        _log_run(rec, result, methods)
+        try:
+            rec.flush()
+        except (RuntimeError, OSError) as exc:
+            raise RecordingError(f"cannot write {path}: {exc}") from exc
+    finally:
+        rec.disconnect()
+
+
+def _log_run(rec: rr.RecordingStream, result: RunResult, methods: list[str]) -> None:
     robot, grid = result.robot, result.grid
     # the map: rows θ1 (as image y), columns θ2 (x)
     w = result.costs
@@ -174,7 +185,8 @@ def record(path: str | Path, result: RunResult) -> None:
         rec.set_time("sim_time", duration=np.timedelta64(int((s.window_end_tick - shift) * 1e9 / rate), "ns"))
         rec.log("events", rr.TextLog(f"{s.method}: stopped, holding", level=rr.TextLogLevel.INFO))
         rec.log(f"{base}/samples", rr.AnyValues(**_encode(s)), static=True)
-        elapsed = s.window_end_tick - s.start_tick + elapsed + round(0.2 * rate)
+        # the next path starts one holding window after this one's window ends
+        elapsed = s.window_end_tick - s.start_tick + elapsed + round(HOLD_S * rate)
     rec.log(
         "run",
         rr.AnyValues(
@@ -185,8 +197,6 @@ def record(path: str | Path, result: RunResult) -> None:
         ),
         static=True,
     )
-    rec.flush()
-    rec.disconnect()
 
 
 def _arm(rec: rr.RecordingStream, robot: Any, s: PathSamples, shift: int) -> None:

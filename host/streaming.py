@@ -14,16 +14,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from host.errors import HostError
+from host.errors import StreamError
 from host.trajectory import Trajectory
+from protocol.errors import ProtocolError
 from protocol.messages import AnalyzerReading, Message, Telemetry
 from protocol.session import HostClient
 
-__all__ = ["PathSamples", "PathSummary", "StreamError", "move_to", "stream", "summarize"]
+__all__ = ["HOLD_S", "PathSamples", "PathSummary", "StreamError", "move_to", "stream", "summarize"]
 
-
-class StreamError(HostError):
-    """The stream could not be completed (the device stopped answering or reported a fault)."""
+# After a path's last setpoint the arm is stopped and the measurement goes on for this long while
+# it holds: every path's energy window is its duration plus HOLD_S (s).
+HOLD_S = 0.2
 
 
 @dataclass
@@ -108,14 +109,15 @@ def stream(
     resistance_ohm: float,
     every: int = 10,
     lead_s: float = 0.05,
-    settle_s: float = 0.2,
+    settle_s: float = HOLD_S,
     timeout_s: float = 60.0,
     progress: Callable[[float], None] | None = None,
 ) -> PathSamples:
     """Stream ``trajectory`` (2 joints: θ1, θ2; θ0 held at 0) to a connected, enabled device.
 
-    ``every``: one setpoint per ``every`` trajectory samples (the device interpolates).
-    Raises :class:`StreamError` if the device faults or falls silent.
+    ``every``: one setpoint per ``every`` trajectory samples (the device interpolates); the energy
+    window is the trajectory plus ``settle_s`` of holding.
+    Raises :class:`StreamError` if the device faults or falls silent, or the link fails.
     """
     info = client.info
     if info is None:
@@ -165,7 +167,7 @@ def stream(
         submitted = client.submitted - first
         client.stop()
         client.wait_until(reached(window_end + round(0.06 * rate)), timeout=timeout_s)
-    except Exception as exc:
+    except (ProtocolError, OSError) as exc:  # the device or the link, not a bug here
         raise StreamError(f"{method}: streaming failed: {exc}") from exc
     finally:
         client.on_message = None
@@ -216,7 +218,7 @@ def move_to(
     client.on_message = collect
     try:
         client.wait_until(lambda: bool(where), timeout=2.0)
-    except Exception as exc:
+    except (ProtocolError, OSError) as exc:
         raise StreamError(f"no telemetry from the device: {exc}") from exc
     finally:
         client.on_message = None

@@ -23,11 +23,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Trajectory", "TrajectoryError", "from_path"]
+from host.errors import TrajectoryError
 
+__all__ = ["MAX_RAMP_S", "Trajectory", "TrajectoryError", "check_limits", "from_path"]
 
-class TrajectoryError(ValueError):
-    """Limits that cannot be met or a malformed path."""
+# The longest a joint may take to reach the velocity limit from rest, v_max / a_max (s). The first
+# box filter lasts twice that (T₁ = 2·v_max / a_max), so this bounds the filter's length, the
+# trajectory's memory (2·MAX_RAMP_S·rate samples per joint) and the time added to every move
+# (2.5·MAX_RAMP_S at most); an arm that needs longer to get up to speed is not what these limits
+# describe.
+MAX_RAMP_S = 10.0
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -72,6 +77,29 @@ def _box(signal: np.ndarray, width: int) -> np.ndarray:
     return np.stack([np.convolve(signal[:, j], kernel) for j in range(signal.shape[1])], axis=1)
 
 
+def check_limits(
+    velocity_limit: float, acceleration_limit: float, *, what: str = "acceleration limit"
+) -> None:
+    """Raise :class:`TrajectoryError` (naming ``what`` for the acceleration limit) unless both limits
+    are finite and positive and the ramp from rest to the velocity limit takes at most
+    :data:`MAX_RAMP_S`, i.e. ``acceleration_limit ≥ velocity_limit / MAX_RAMP_S``."""
+    if not (math.isfinite(velocity_limit) and velocity_limit > 0):
+        raise TrajectoryError(
+            f"velocity limit: must be a finite positive number of rad/s, got {velocity_limit:g}"
+        )
+    if not (math.isfinite(acceleration_limit) and acceleration_limit > 0):
+        raise TrajectoryError(
+            f"{what}: must be a finite positive number of rad/s², got {acceleration_limit:g}"
+        )
+    ramp_s = velocity_limit / acceleration_limit
+    if ramp_s > MAX_RAMP_S:
+        raise TrajectoryError(
+            f"{what}: {acceleration_limit:g} rad/s² would take {ramp_s:g} s to reach the velocity limit of "
+            f"{velocity_limit:g} rad/s, more than {MAX_RAMP_S:g} s; the least allowed is "
+            f"{velocity_limit / MAX_RAMP_S:g} rad/s²"
+        )
+
+
 def from_path(
     path_rad: np.ndarray,
     *,
@@ -82,13 +110,15 @@ def from_path(
 ) -> Trajectory:
     """The smoothed trajectory of a grid path (``(n, joints)`` radians, 8-connected steps).
 
-    Raises :class:`TrajectoryError` for non-positive limits or a path whose steps are uneven.
+    Raises :class:`TrajectoryError` for limits :func:`check_limits` refuses, a rate that is not
+    finite and positive, or a path whose steps are uneven.
     """
     path = np.asarray(path_rad, dtype=np.float64)
     if path.ndim != 2 or len(path) < 1:
         raise TrajectoryError("path must be an (n, joints) array with n ≥ 1")
-    if not (velocity_limit > 0 and acceleration_limit > 0 and rate_hz > 0):
-        raise TrajectoryError("velocity limit, acceleration limit and rate must be positive")
+    check_limits(velocity_limit, acceleration_limit)
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise TrajectoryError(f"rate: must be a finite positive number of Hz, got {rate_hz:g}")
     if not 0 <= jerk_fraction <= 1:
         raise TrajectoryError("jerk_fraction must be in [0, 1]")
     joints = path.shape[1]

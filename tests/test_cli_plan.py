@@ -55,6 +55,24 @@ def test_plan_summary_and_output_file(capsys: pytest.CaptureFixture[str], tmp_pa
     assert doc["moves"] == 114 and len(doc["path_deg"]) == 115
 
 
+def test_output_is_written_after_the_result_is_printed(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A write that fails although the path looked writable (a full disk) loses nothing printed."""
+
+    def disk_full(path: object, obj: object) -> None:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr("host.cli.plan.write_json_file", disk_full)
+    target = tmp_path / "plan.json"
+    code, out, err = run_cli(
+        capsys, "plan", "--start", "0,0", "--goal", "90,0", "--json", "--output", str(target)
+    )
+    assert code == 1 and json.loads(out)["moves"] == 114
+    assert err == f"error: --output: cannot write {target}: No space left on device\n"
+    assert not target.exists()
+
+
 def test_plan_other_step(capsys: pytest.CaptureFixture[str]) -> None:
     code, out, _ = run_cli(
         capsys, "plan", "--start", "10.5,-20", "--goal", "120,30.5", "--step", "0.5", "--json"
@@ -74,6 +92,14 @@ def test_plan_other_step(capsys: pytest.CaptureFixture[str]) -> None:
         (
             ["--start", "0,0", "--goal", "90,0", "--robot", "/nonexistent/arm.toml"],
             r"error: cannot read robot",
+        ),
+        (  # refused before the 483 GiB map is allocated
+            ["--start", "0,0", "--goal", "90,0", "--step", "0.001"],
+            r"error: --step: 0\.001° makes a 180001 × 360001 grid of 64,800,540,001 nodes, more than",
+        ),
+        (
+            ["--start", "0,0", "--goal", "90,0", "--output", "/nonexistent/dir/plan.json"],
+            r"error: --output: the directory /nonexistent/dir does not exist",
         ),
     ],
 )

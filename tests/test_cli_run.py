@@ -3,21 +3,27 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
+import host.cli.run as run_module
 from firmware_sim.rig import Rig, RigConfig
 from host.cli import main
+from host.errors import StreamError
 from host.grid import Grid
 from host.planning import plan
 from host.powermap import power_map
 from host.streaming import stream, summarize
 from host.trajectory import from_path
+from protocol.can_mapping import MAX_NODE_ID
 from protocol.robot import Robot
 from protocol.session import HostClient
 from protocol.transport import CanTransport
@@ -120,17 +126,120 @@ def test_host_energy_is_the_analyzer_integral(robot: Robot) -> None:
     ("argv", "message"),
     [
         (["--acceleration-limit", "0"], "--acceleration-limit"),
+        (["--acceleration-limit", "inf"], "--acceleration-limit: must be a finite positive number"),
+        # 1e-6 once asked for a 31 GiB box filter, 1e-4 for a 14-hour stream
+        (["--acceleration-limit", "1e-4"], "--acceleration-limit: 0.0001 rad/s² would take 21000 s"),
         (["--stream-rate", "0"], "--stream-rate"),
         (["--goal", "200,0"], "--goal"),
+        (["--step", "0.01"], "--step: 0.01° makes a 18001 × 36001 grid of 648,054,001 nodes"),
+        (["--record", "/nonexistent/dir/x.rrd"], "--record: the directory /nonexistent/dir does not exist"),
+        (["--node", "2"], "--node: selects an external controller; needs --serial or --can"),
+        (["--node", "32", "--serial", "/dev/null"], f"--node: must be 0..{MAX_NODE_ID}, got 32"),
+        (["--node", "-1", "--can", "virtual:x"], f"--node: must be 0..{MAX_NODE_ID}, got -1"),
+        (["--log", "bus.asc"], "--log: bus logging needs a CAN link"),
+        (["--can", "virtual:x", "--log", "/nonexistent/bus.asc"], "--log: the directory /nonexistent"),
+        (["--can", "virtual:x", "--log", "bus.unknown"], "--log: No write support"),
     ],
 )
-def test_bad_run_arguments(capsys: pytest.CaptureFixture[str], argv: list[str], message: str) -> None:
+def test_bad_run_arguments(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, argv: list[str], message: str
+) -> None:
+    """Refused with one line before anything is planned or streamed."""
+
+    def never(*args: object, **kwargs: object) -> None:
+        raise AssertionError("run_paths was called")
+
+    monkeypatch.setattr("host.cli.run.run_paths", never)
     base = ["--start", "0,0", "--goal", "90,0"]
     if "--goal" in argv:
         base = base[:2]
     assert main(["run", *base, *argv]) == 1
-    err = capsys.readouterr().err
-    assert err.startswith("error: ") and message in err
+    out, err = capsys.readouterr()
+    assert out == "" and err.startswith("error: ") and err.count("\n") == 1 and message in err, err
+
+
+SHORT = ["--start", "0,0", "--goal", "10,0", "--method", "linear"]
+
+
+def test_results_are_printed_before_the_recording_is_written(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """The directory goes away during the run: rerun cannot create the file, the error says so in one
+    line naming --record, and the table printed before it keeps every figure."""
+    directory = tmp_path / "out"
+    directory.mkdir()
+    real = run_module.run_paths
+
+    def run_then_lose_directory(*args: Any, **kwargs: Any) -> run_module.RunResult:
+        result = real(*args, **kwargs)
+        directory.rmdir()
+        return result
+
+    monkeypatch.setattr("host.cli.run.run_paths", run_then_lose_directory)
+    assert main(["run", *SHORT, "--record", str(directory / "x.rrd")]) == 1
+    out, err = capsys.readouterr()
+    assert re.search(r"^linear\s+10\s+\S+s\s+\S+ J", out, re.M), out
+    assert "recording:" not in out
+    assert err.startswith(f"error: --record: cannot write {directory / 'x.rrd'}: ") and err.count("\n") == 1
+
+
+def test_failed_partial_recording_does_not_hide_the_failure(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """A run fails after one path; recording that path fails too: both are reported, the run's
+    failure as the error."""
+    directory = tmp_path / "out"
+    directory.mkdir()
+    real = run_module.run_paths
+
+    def one_path_then_fail(*args: Any, **kwargs: Any) -> run_module.RunResult:
+        real(*args, **kwargs)  # fills `done` with the finished path
+        directory.rmdir()
+        raise StreamError("link lost")
+
+    monkeypatch.setattr("host.cli.run.run_paths", one_path_then_fail)
+    assert main(["run", *SHORT, "--record", str(directory / "x.rrd")]) == 1
+    lines = capsys.readouterr().err.splitlines()
+    assert lines[0].startswith("note: could not record the 1 finished path(s): --record: cannot write")
+    assert lines[1:] == ["error: link lost"]
+
+
+def test_run_reaches_a_controller_on_another_node(tmp_path: Path) -> None:
+    """--node reaches a controller served as node 7; the frames of node 1 would be dropped by it."""
+    node = "7"
+    device = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "firmware_sim",
+            "serve",
+            "--serial",
+            "pty",
+            "--node",
+            node,
+            "--status-every",
+            "0",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert device.stdout is not None
+        kind, _, port = device.stdout.readline().strip().partition(": ")
+        assert kind == "serial" and port.startswith("/dev/"), (kind, port)
+        out = subprocess.run(
+            [sys.executable, "-m", "host", "run", *SHORT, "--serial", port, "--node", node, "--json"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert out.returncode == 0, out.stderr
+        (path,) = json.loads(out.stdout)["paths"]
+        assert path["method"] == "linear" and path["applied"] == path["setpoints"] > 0
+    finally:
+        device.send_signal(signal.SIGTERM)
+        device.communicate(timeout=10)
 
 
 def test_replay_of_a_bad_file(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:

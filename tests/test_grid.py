@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from host.errors import GridError
-from host.grid import Grid, exact_decimal
+from host.grid import MAX_NODES, Grid, exact_decimal
 from protocol.robot import Robot
 
 
@@ -62,3 +62,21 @@ def test_exact_decimal() -> None:
     assert exact_decimal(0.1, "x") == Fraction(1, 10)
     with pytest.raises(GridError, match="x: 'nan' is not a finite number"):
         exact_decimal("nan", "x")
+
+
+def test_node_cap_allows_the_finest_default_step_and_refuses_finer(robot: Robot) -> None:
+    assert Grid.for_robot(robot, "0.05").shape == (3601, 7201)  # 26 M nodes: allowed
+    with pytest.raises(GridError) as info:
+        Grid.for_robot(robot, "0.01")
+    assert str(info.value) == (
+        f"step: 0.01° makes a 18001 × 36001 grid of 648,054,001 nodes, more than the {MAX_NODES:,} "
+        "a plan may use (memory); use a coarser step"
+    )
+
+
+def test_node_cap_boundary() -> None:
+    rows = 5000
+    cols = MAX_NODES // rows
+    assert Grid.create((0, rows - 1), (0, cols - 1), "1").shape == (rows, cols)  # exactly the cap
+    with pytest.raises(GridError, match=f"{rows} × {cols + 1} grid of {rows * (cols + 1):,} nodes"):
+        Grid.create((0, rows - 1), (0, cols), "1")

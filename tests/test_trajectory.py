@@ -9,7 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from host.trajectory import TrajectoryError, from_path
+from host.errors import HostError
+from host.trajectory import MAX_RAMP_S, TrajectoryError, check_limits, from_path
 
 moves = st.lists(st.tuples(st.integers(-1, 1), st.integers(-1, 1)).filter(lambda m: m != (0, 0)), max_size=60)
 
@@ -67,9 +68,37 @@ def test_sampling_for_the_stream() -> None:
         (np.zeros((0, 2)), {}, "n ≥ 1"),
         (np.radians([[0, 0], [1, 0], [3, 0]]), {}, "not all the same size"),
         (np.radians([[0, 0], [1, 0]]), {"velocity_limit": 0.0}, "positive"),
+        (np.radians([[0, 0], [1, 0]]), {"velocity_limit": math.inf}, "velocity limit: must be a finite"),
+        (np.radians([[0, 0], [1, 0]]), {"acceleration_limit": math.inf}, "must be a finite positive"),
+        (np.radians([[0, 0], [1, 0]]), {"acceleration_limit": math.nan}, "must be a finite positive"),
+        (np.radians([[0, 0], [1, 0]]), {"acceleration_limit": -1.0}, "must be a finite positive"),
+        (np.radians([[0, 0], [1, 0]]), {"acceleration_limit": 1e-6}, r"would take 2\.1e\+06 s"),
+        (np.radians([[0, 0], [1, 0]]), {"rate_hz": math.inf}, "rate: must be a finite"),
     ],
 )
 def test_bad_input(path: np.ndarray, kwargs: dict[str, float], match: str) -> None:
     options = {"velocity_limit": 2.1, "acceleration_limit": 20.0, **kwargs}
     with pytest.raises(TrajectoryError, match=match):
         from_path(path, **options)
+
+
+def test_acceleration_floor_bounds_the_filter() -> None:
+    """At the least acceleration allowed the trajectory is as long as the ramps allow and no longer;
+    just below it, nothing is built (1e-6 rad/s² once asked for a 31 GiB box filter)."""
+    vmax, rate = 2.1, 1000.0
+    floor = vmax / MAX_RAMP_S
+    path = np.radians([[0, 0], [1, 0]])
+    traj = from_path(path, velocity_limit=vmax, acceleration_limit=floor * (1 + 1e-9), rate_hz=rate)
+    w1 = math.ceil(2 * MAX_RAMP_S * rate)
+    assert traj.duration_s == pytest.approx(math.radians(1) / vmax + 1.25 * w1 / rate, abs=3 / rate)
+    assert np.max(np.abs(traj.qdd)) <= floor * (1 + 1e-9)
+    with pytest.raises(TrajectoryError, match=rf"the least allowed is {floor:g} rad/s²"):
+        from_path(path, velocity_limit=vmax, acceleration_limit=floor * 0.99)
+    with pytest.raises(TrajectoryError, match=r"^--acceleration-limit: "):
+        check_limits(vmax, floor * 0.99, what="--acceleration-limit")
+
+
+def test_trajectory_error_is_in_the_host_tree() -> None:
+    with pytest.raises(HostError):
+        check_limits(2.1, 0.0)
+    assert issubclass(TrajectoryError, ValueError)

@@ -1,7 +1,9 @@
 """``armhost``: the host's command line. One module per subcommand, each with ``add_parser()``.
 
-Errors the library raises on bad input become ``error: <message>`` on stderr and exit status 1
-(argparse's own usage errors exit with 2); ``--debug`` shows the traceback instead.
+Errors of the host's and the protocol's error trees (``host.errors``, ``protocol.errors``: bad input,
+a failed link or stream, a bad file), ``OSError`` and ``ValueError`` (a value the in-process simulator
+cannot represent) become ``error: <message>`` on stderr and exit status 1 (argparse's own usage
+errors exit with 2); ``--debug`` shows the traceback instead. Anything else keeps its traceback.
 """
 
 from __future__ import annotations
@@ -17,10 +19,6 @@ from protocol.errors import ProtocolError
 __all__ = ["build_parser", "main"]
 
 SUBCOMMANDS = (plan, run, replay, reproduce)
-
-
-class CliError(Exception):
-    """A bad command-line value found after parsing; the message names the argument."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -43,7 +41,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except (CliError, HostError, ProtocolError, ValueError, OSError) as exc:
+    except (HostError, ProtocolError, ValueError, OSError) as exc:
         if args.debug:
             raise
         print(f"error: {exc}", file=sys.stderr)

@@ -10,7 +10,9 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-__all__ = ["point_deg", "step_deg", "write_json_file"]
+from host.errors import CliError, HostError
+
+__all__ = ["point_deg", "step_deg", "writable_path", "write_json_file"]
 
 
 def point_deg(text: str) -> tuple[str, str]:
@@ -51,3 +53,31 @@ def write_json_file(path: str | Path, obj: Any) -> None:
     except BaseException:
         os.unlink(tmp)
         raise
+
+
+def writable_path(
+    path: str, option: str, error: type[HostError] = CliError, *, directory: bool = False
+) -> Path:
+    """``path`` as a :class:`~pathlib.Path` if a file can be written there (with ``directory``: if
+    the directory exists or can be created and is writable); otherwise raises ``error`` naming
+    ``option``. Called before the work, so that a bad output path costs nothing and loses nothing."""
+    target = Path(path)
+    if directory:
+        if target.exists() and not target.is_dir():
+            raise error(f"{option}: {path} is not a directory")
+        where = target
+        while not where.exists():  # the nearest existing ancestor is where mkdir starts
+            where = where.parent
+    else:
+        if target.is_dir():
+            raise error(f"{option}: {path} is a directory")
+        where = target.parent
+        if not where.exists():
+            raise error(f"{option}: the directory {where} does not exist")
+    if not where.is_dir():
+        raise error(f"{option}: {where} is not a directory")
+    if not os.access(where, os.W_OK | os.X_OK):
+        raise error(f"{option}: cannot write in {where}")
+    if not directory and target.exists() and not os.access(target, os.W_OK):
+        raise error(f"{option}: {path} is not writable")
+    return target

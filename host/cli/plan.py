@@ -7,9 +7,9 @@ import json
 import time
 from fractions import Fraction
 
-from host.cli.common import point_deg, step_deg, write_json_file
-from host.errors import GridError
-from host.grid import Grid, exact_decimal
+from host.cli.common import point_deg, step_deg, writable_path, write_json_file
+from host.errors import CliError, GridError
+from host.grid import MAX_NODES, Grid, exact_decimal
 from host.planning import METHODS, PlanResult, plan
 from host.powermap import power_map
 from protocol.robot import Robot, load_robot
@@ -41,7 +41,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         type=step_deg,
         default=None,
         metavar="DEG",
-        help="grid step in degrees; must divide both ranges (default: the robot file's, 1)",
+        help="grid step in degrees; must divide both ranges and make at most "
+        f"{MAX_NODES:,} nodes (default: the robot file's, 1)",
     )
     parser.add_argument("--method", choices=list(METHODS), default="exact", help="planner (default: exact)")
     parser.add_argument(
@@ -67,14 +68,21 @@ def _index(robot: Robot, grid: Grid, point: tuple[str, str], what: str) -> tuple
     return grid.index_of(point, what)
 
 
+def _grid(robot: Robot, step: str | None, robot_file: str | None) -> Grid:
+    """The robot's grid at ``step`` (``--step``), a :class:`GridError` naming where the step came from."""
+    try:
+        return Grid.for_robot(robot, step)
+    except GridError as exc:
+        where = "--step" if step is not None else f"grid in {robot_file or 'the robot file'}"
+        raise GridError(f"{where}: {str(exc).removeprefix('step: ')}") from None
+
+
 def run(args: argparse.Namespace) -> int:
     began = time.perf_counter()
+    if args.output:
+        writable_path(args.output, "--output")
     robot = load_robot(args.robot)
-    try:
-        grid = Grid.for_robot(robot, args.step)
-    except GridError as exc:
-        where = "--step" if args.step is not None else f"grid in {args.robot or 'the robot file'}"
-        raise GridError(f"{where}: {str(exc).removeprefix('step: ')}") from None
+    grid = _grid(robot, args.step, args.robot)
     start = _index(robot, grid, args.start, "--start")
     goal = _index(robot, grid, args.goal, "--goal")
     costs = power_map(robot, grid)
@@ -82,17 +90,22 @@ def run(args: argparse.Namespace) -> int:
     payload = result.to_json()
     payload["robot"] = robot.name
     payload["velocity_limit_rad_s"] = robot.limits.velocity_rad_s
-    if args.output:
-        write_json_file(args.output, payload)
     if args.json:
         print(json.dumps(payload))
-        return 0
-    baseline = None
-    if args.method != "linear":
-        baseline = plan(costs, grid, start, goal, "linear", velocity_limit_rad_s=robot.limits.velocity_rad_s)
-    print(_summary(result, baseline, robot, time.perf_counter() - began))
-    if args.output:
-        print(f"wrote {args.output}")
+    else:
+        baseline = None
+        if args.method != "linear":
+            baseline = plan(
+                costs, grid, start, goal, "linear", velocity_limit_rad_s=robot.limits.velocity_rad_s
+            )
+        print(_summary(result, baseline, robot, time.perf_counter() - began))
+    if args.output:  # after the result is printed: a failure here loses nothing
+        try:
+            write_json_file(args.output, payload)
+        except OSError as exc:
+            raise CliError(f"--output: cannot write {args.output}: {exc.strerror or exc}") from exc
+        if not args.json:
+            print(f"wrote {args.output}")
     return 0
 
 

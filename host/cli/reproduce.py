@@ -1,12 +1,12 @@
 """``armhost reproduce``: the paper's experiments, the paper's figure beside ours.
 
-(a) eq. 12–13: the inertia + Coriolis share of ∫|τ|² on (0°,0°)→(45°,45°)→(90°,0°) at 2.1 rad/s
-    (paper: 4%); (b) the energy saving of the energy-optimal path over the linear one in the full
-    simulation at 2.1 rad/s (paper: 5%), at equal duration (the V-path of Fig. 8a, 90 moves, against
-    the straight 90 moves) and at free duration (the exact optimum, 114 moves); (c) the pose-holding
-    sweep of Fig. 3b against eq. 7's map. ``--figures DIR`` saves the map with the paths, the
-    Cartesian end-effector paths of Fig. 9 and the power traces as PNG (needs matplotlib:
-    ``pip install armsim[figures]``).
+(a) eq. 12–13: the inertia + Coriolis share of ∫|τ|² on (0°,0°)→(45°,45°)→(90°,0°) at the velocity
+    limit (paper: 4%); (b) the energy saving of the energy-optimal path over the linear one in the
+    full simulation at the velocity limit (paper: 5%), at equal duration (the V-path of Fig. 8a, with
+    as many moves as the straight path) and at free duration (the exact optimum, however many moves
+    it takes); (c) the pose-holding sweep of Fig. 3b against eq. 7's map. ``--figures DIR`` saves the
+    map with the paths, the Cartesian end-effector paths of Fig. 9 and the power traces as PNG (needs
+    matplotlib: ``pip install armsim[figures]``).
 """
 
 from __future__ import annotations
@@ -19,16 +19,19 @@ from typing import Any
 
 import numpy as np
 
+from host.cli.common import writable_path
 from host.cli.run import RunResult, run_paths
-from host.errors import HostError
+from host.errors import GridError, HostError
 from host.grid import Grid
-from host.trajectory import from_path
+from host.trajectory import MAX_RAMP_S, check_limits, from_path
 from protocol.robot import Robot, load_robot
 
 __all__ = ["add_parser", "run"]
 
 PAPER_SHARE_PCT = 4.0
 PAPER_SAVING_PCT = 5.0
+FIGURES = ("map_paths.png", "cartesian_paths.png", "power_traces.png", "pose_sweep.png")
+FIGURE_MARGIN = 0.1  # the figures' axes: the data's range and this fraction of it on either side
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -43,7 +46,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         type=float,
         default=20.0,
         metavar="RAD_S2",
-        help="trajectory acceleration limit, rad/s² (default: 20)",
+        help="trajectory acceleration limit, rad/s² (default: 20); at least the velocity limit over "
+        f"{MAX_RAMP_S:g} s",
     )
     parser.add_argument(
         "--sweep-step",
@@ -109,6 +113,7 @@ def savings(robot: Robot, acceleration_limit: float) -> tuple[RunResult, dict[st
         stream_rate=100,
     )
     by = {s.method: s for s in result.summaries}
+    moves = {p.method: p.moves for p in result.plans}
     lin = by["linear"]
     tau2 = {
         t_method: torque_squared(robot, traj)
@@ -120,6 +125,8 @@ def savings(robot: Robot, acceleration_limit: float) -> tuple[RunResult, dict[st
         out[label] = {
             "torque_squared_saving_pct": 100 * (1 - tau2[method] / tau2["linear"]),
             "method": method,
+            "moves": moves[method],
+            "linear_moves": moves["linear"],
             "duration_s": s.duration_s,
             "linear_duration_s": lin.duration_s,
             "supply_saving_pct": 100 * (1 - s.energy_j / lin.energy_j),
@@ -146,8 +153,14 @@ def sweep(robot: Robot, step: float) -> tuple[Any, dict[str, float]]:
 
 def run(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
-    if not args.acceleration_limit > 0:
-        raise ValueError("--acceleration-limit: must be positive")
+    check_limits(robot.limits.velocity_rad_s, args.acceleration_limit, what="--acceleration-limit")
+    try:
+        Grid.for_robot(robot, str(args.sweep_step))
+    except GridError as exc:
+        raise GridError(f"--sweep-step: {str(exc).removeprefix('step: ')}") from None
+    if args.figures:  # before the experiments: a bad directory must not cost them
+        writable_path(args.figures, "--figures", directory=True)
+        _pyplot()
     share = inertia_share(robot, args.acceleration_limit)
     share_rotor = inertia_share(robot, args.acceleration_limit, robot.actuator.reflected_inertia)
     share_by_accel = {a: inertia_share(robot, a)["share_pct"] for a in (10.0, 20.0, 50.0)}
@@ -166,33 +179,61 @@ def run(args: argparse.Namespace) -> int:
         "c_pose_sweep": {"paper": "measured map resembles eq. 7, with noise and an offset", **fig3},
     }
     if args.figures:
-        doc["figures"] = save_figures(Path(args.figures), robot, run_result, sweep_result)
-    if args.json:
-        print(json.dumps(doc))
-    else:
-        print(render(doc))
+        doc["figures"] = [str(Path(args.figures) / name) for name in FIGURES]
+    # the results first: if the figures cannot be saved after all, nothing computed is lost
+    print(json.dumps(doc) if args.json else render(doc), flush=True)
+    if args.figures:
+        written = save_figures(Path(args.figures), robot, run_result, sweep_result)
+        if not args.json:
+            print("figures: " + ", ".join(written))
     return 0
+
+
+def _change(saving_pct: float) -> str:
+    """How a quantity changed, given its saving in percent: "falls by 10.4%", "rises by 6.2%"."""
+    if round(saving_pct, 1) == 0:
+        return "does not change"
+    return f"{'falls' if saving_pct > 0 else 'rises'} by {abs(saving_pct):.1f}%"
 
 
 def render(doc: dict[str, Any]) -> str:
     a, b, c = doc["a_inertia_coriolis_share"], doc["b_energy_saving"], doc["c_pose_sweep"]
     eq, free = b["equal_duration"], b["free_duration"]
-    by = ", ".join(f"{v:.1f}% at {k:g}" for k, v in a["by_acceleration_limit_pct"].items())
+    by = ", ".join(f"{v:.1f}% at {float(k):g}" for k, v in a["by_acceleration_limit_pct"].items())
     rotor = a["with_rotor_inertia_pct"]
+    if round(rotor, 1) == round(a["share_pct"], 1):
+        rotor_text = f"leaves it at {rotor:.1f}%"
+    else:
+        rotor_text = f"{'raises' if rotor > a['share_pct'] else 'lowers'} it to {rotor:.1f}%"
     longer = 100 * (free["duration_s"] / free["linear_duration_s"] - 1)
+    # (b)'s explanation, worded by the signs of the figures (a heavier arm or another motor can flip them)
+    copper_eq, supply_eq = eq["copper_saving_pct"], eq["supply_saving_pct"]
+    if 0 < supply_eq < copper_eq:
+        supply_eq_text = f"the supply energy only by {supply_eq:.1f}%, because it"
+    else:
+        supply_eq_text = f"the supply energy {_change(supply_eq)}: it"
+    copper_free, supply_free = free["copper_saving_pct"], free["supply_saving_pct"]
+    if free["duration_s"] > free["linear_duration_s"]:
+        free_time = f"takes {longer:.0f}% longer"
+        reason = f", {'since' if supply_free < 0 else 'although'} the board draws for longer"
+    else:
+        free_time, reason = "takes no longer than the linear path", ""
+    conjunction = "but" if (copper_free > 0) != (supply_free > 0) else "and"
+    equal_label = f"(b) saving against linear, equal duration (V-path, {eq['moves']} moves)"
+    free_label = f"    saving against linear, free duration ({free['method']}, {free['moves']} moves)"
     sweep_label = f"(c) pose sweep vs eq. 7 (Fig. 3), {c['step_deg']:g}° grid"
     lines = [
         f"The paper's experiments at {doc['velocity_limit_rad_s']:g} rad/s, acceleration limit "
         f"{doc['acceleration_limit_rad_s2']:g} rad/s²",
         "",
         f"{'experiment':<58}{'paper':>8}  ours",
-        f"{'(a) inertia + Coriolis share of ∫|τ|², (0,0)→(45,45)→(90,0)':<58}{'4%':>8}  "
+        f"{'(a) inertia + Coriolis share of ∫|τ|², (0,0)→(45,45)→(90,0)':<58}{a['paper_pct']:>7g}%  "
         f"{a['share_pct']:.1f}% (arm alone; {rotor:.1f}% with the motors' rotor inertia)",
         f"{'':<58}{'':>8}  by acceleration limit (rad/s²): {by}",
-        f"{'(b) saving against linear, equal duration (V-path, 90 moves)':<58}{'5%':>8}  "
+        f"{equal_label:<58}{b['paper_pct']:>7g}%  "
         f"{eq['supply_saving_pct']:.1f}% of supply energy, {eq['copper_saving_pct']:.1f}% of copper loss "
         f"({eq['duration_s']:.2f} s vs {eq['linear_duration_s']:.2f} s)",
-        f"{'    saving against linear, free duration (exact, 114 moves)':<58}{'—':>8}  "
+        f"{free_label:<58}{'—':>8}  "
         f"{free['supply_saving_pct']:.1f}% of supply energy, {free['copper_saving_pct']:.1f}% of copper loss "
         f"({free['duration_s']:.2f} s vs {free['linear_duration_s']:.2f} s)",
         f"{'    ∫|τ|² of the arm along the trajectories (model)':<58}{'—':>8}  "
@@ -206,35 +247,31 @@ def render(doc: dict[str, Any]) -> str:
     notes = [
         f"(a) The share depends on the acceleration profile, which the paper does not state: "
         f"{a['share_pct']:.1f}% at {doc['acceleration_limit_rad_s2']:g} rad/s² ({by}). The geared motors' "
-        f"rotor inertia, which the paper's model lacks, raises it to {rotor:.1f}%.",
-        f"(b) The copper loss, the quantity the power map models, falls by {eq['copper_saving_pct']:.1f}% at "
-        f"equal duration; the supply energy only by {eq['supply_saving_pct']:.1f}%, because it also pays the "
-        "board's constant draw and the motors' back-EMF work, which the map ignores. The exact optimum takes "
-        f"{longer:.0f}% longer: its copper loss falls by {free['copper_saving_pct']:.1f}%, but its supply "
-        f"energy changes by {-free['supply_saving_pct']:+.1f}%, since the board draws for longer. "
-        "The paper's 5% does not say which energy, over which window, with which motor and board; "
-        "ours are stated here. The arm's "
-        f"∫|τ|² along our trajectories falls by {eq['torque_squared_saving_pct']:.1f}% (equal duration): "
+        f"rotor inertia, which the paper's model lacks, {rotor_text}.",
+        f"(b) The copper loss, the quantity the power map models, {_change(copper_eq)} at equal duration; "
+        f"{supply_eq_text} also pays the board's constant draw and the motors' back-EMF work, which the map "
+        f"ignores. The exact optimum {free_time}: its copper loss {_change(copper_free)}, {conjunction} its "
+        f"supply energy changes by {-supply_free:+.1f}%{reason}. "
+        f"The paper's {b['paper_pct']:g}% does not say which energy, over which window, with which motor and "
+        "board; ours are stated here. The arm's "
+        f"∫|τ|² along our trajectories {_change(eq['torque_squared_saving_pct'])} (equal duration): "
         "it depends on the timing law (ours: the same FIR smoothing for every path).",
         f"(c) The simulated sweep has no mechanical noise, so r = {c['correlation']:.5f}; the offset, "
         f"{c['offset_w']:.3f} W, is the board's draw (the paper's measured map showed an offset too).",
     ]
     lines += [textwrap.fill(n, width=100, initial_indent="- ", subsequent_indent="  ") for n in notes]
-    if "figures" in doc:
-        lines.append("figures: " + ", ".join(doc["figures"]))
     return "\n".join(lines)
 
 
 def save_figures(directory: Path, robot: Robot, result: RunResult, sweep_result: Any) -> list[str]:
-    """The map with the paths, Fig. 9's Cartesian paths and the power traces, as PNG."""
+    """The map with the paths, Fig. 9's Cartesian paths, the power traces and the sweep, as PNG
+    (:data:`FIGURES`, in that order); the axes span the data."""
+    plt = _pyplot()
     try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError as exc:
-        raise HostError("--figures needs matplotlib: pip install 'armsim[figures]'") from exc
-    directory.mkdir(parents=True, exist_ok=True)
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise HostError(f"--figures: cannot create {directory}: {exc.strerror or exc}") from exc
+    names = iter(FIGURES)
     written = []
     grid = result.grid
     colours = {"equal-time": "tab:red", "exact": "tab:orange", "linear": "tab:cyan"}
@@ -260,12 +297,14 @@ def save_figures(directory: Path, robot: Robot, result: RunResult, sweep_result:
         )
     ax.set_xlabel("θ2 (°)")
     ax.set_ylabel("θ1 (°)")
-    ax.set_xlim(-60, 90)
-    ax.set_ylim(0, 100)
+    theta = np.vstack([p.path_deg for p in result.plans] + [np.degrees(t.q) for t in result.trajectories])
+    pad = FIGURE_MARGIN * float(np.max(np.ptp(theta, axis=0))) or grid.step_deg
+    ax.set_xlim(max(extent[0], theta[:, 1].min() - pad), min(extent[1], theta[:, 1].max() + pad))
+    ax.set_ylim(max(extent[2], theta[:, 0].min() - pad), min(extent[3], theta[:, 0].max() + pad))
     ax.set_title("Gravity power map W (per unit), grid paths (dashed) and trajectories")
     fig.colorbar(image, ax=ax, label="W / W_max")
-    ax.legend(loc="upper right", fontsize=8)
-    written.append(_save(fig, directory / "map_paths.png"))
+    ax.legend(loc="best", fontsize=8)
+    written.append(_save(fig, directory / next(names)))
 
     fig, ax = plt.subplots(figsize=(5, 4.2), dpi=110)
     for t, p in zip(result.trajectories, result.plans, strict=True):
@@ -277,7 +316,7 @@ def save_figures(directory: Path, robot: Robot, result: RunResult, sweep_result:
     ax.set_ylabel("y (mm)")
     ax.set_title("End-effector paths in Cartesian space (Fig. 9)")
     ax.legend(fontsize=8)
-    written.append(_save(fig, directory / "cartesian_paths.png"))
+    written.append(_save(fig, directory / next(names)))
 
     fig, ax = plt.subplots(figsize=(7, 3.4), dpi=110)
     for s in result.samples:
@@ -285,10 +324,11 @@ def save_figures(directory: Path, robot: Robot, result: RunResult, sweep_result:
         ax.step(when, s.reading_power, where="post", color=colours.get(s.method, "k"), label=s.method)
     ax.set_xlabel("time from stream start (s)")
     ax.set_ylabel("supply power (W), analyzer, 50 ms")
-    ax.set_xlim(-0.1, 1.6)
+    window_s = max((s.window_end_tick - s.start_tick) / s.rate_hz for s in result.samples)
+    ax.set_xlim(-FIGURE_MARGIN * window_s, (1 + FIGURE_MARGIN) * window_s)
     ax.set_title("Supply power during the move")
     ax.legend(fontsize=8)
-    written.append(_save(fig, directory / "power_traces.png"))
+    written.append(_save(fig, directory / next(names)))
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), dpi=110)
     ext = (
@@ -304,14 +344,28 @@ def save_figures(directory: Path, robot: Robot, result: RunResult, sweep_result:
     for a in axes:
         a.set_xlabel("θ2 (°)")
         a.set_ylabel("θ1 (°)")
-    written.append(_save(fig, directory / "pose_sweep.png"))
+    written.append(_save(fig, directory / next(names)))
     return written
+
+
+def _pyplot() -> Any:
+    """matplotlib's pyplot on the Agg backend; a :class:`HostError` if matplotlib is missing."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as exc:
+        raise HostError("--figures needs matplotlib: pip install 'armsim[figures]'") from exc
+    return plt
 
 
 def _save(fig: Any, path: Path) -> str:
     fig.tight_layout()
-    fig.savefig(path)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
+    try:
+        fig.savefig(path)
+    except OSError as exc:
+        raise HostError(f"--figures: cannot write {path}: {exc.strerror or exc}") from exc
+    finally:
+        _pyplot().close(fig)
     return str(path)

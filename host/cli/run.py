@@ -20,21 +20,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from host.cli.common import point_deg, step_deg
-from host.cli.plan import _index
+from host.cli.common import point_deg, step_deg, writable_path
+from host.cli.plan import _grid, _index
+from host.errors import CliError, HostError, RecordingError
 from host.grid import Grid
 from host.planning import METHODS, PlanResult, plan
 from host.powermap import power_map
-from host.streaming import PathSamples, PathSummary, move_to, stream, summarize
-from host.trajectory import Trajectory, from_path
+from host.streaming import HOLD_S, PathSamples, PathSummary, move_to, stream, summarize
+from host.trajectory import MAX_RAMP_S, Trajectory, check_limits, from_path
+from protocol.can_mapping import MAX_NODE_ID
 from protocol.messages import FAULT_TEXT, FaultCode
 from protocol.robot import Robot, load_robot
-from protocol.session import HostClient
+from protocol.session import DeviceConfig, HostClient
 from protocol.transport.base import Transport
 
 __all__ = ["RunResult", "add_parser", "run", "run_paths"]
 
 _channels = itertools.count()
+DEFAULT_NODE = DeviceConfig().node_id  # what a controller answers as unless told otherwise
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -67,7 +70,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         type=float,
         default=20.0,
         metavar="RAD_S2",
-        help="joint acceleration limit of the trajectory, rad/s² (default: 20)",
+        help="joint acceleration limit of the trajectory, rad/s² (default: 20); at least the velocity limit "
+        f"over {MAX_RAMP_S:g} s, the longest ramp up to speed allowed",
     )
     parser.add_argument(
         "--stream-rate",
@@ -98,6 +102,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "or socketcan:vcan0",
     )
     parser.add_argument(
+        "--node",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"node id of the external controller on --serial or --can, 0..{MAX_NODE_ID}: the --node "
+        f"it was served with (default: {DEFAULT_NODE})",
+    )
+    parser.add_argument(
         "--bitrate", type=int, default=1_000_000, help="CAN bit rate for --can (default: 1000000)"
     )
     parser.add_argument(
@@ -106,7 +118,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         default=None,
         help="log the host's CAN traffic with can.Logger (.asc, .blf, .log, .csv…); needs --can",
     )
-    parser.add_argument("--record", metavar="FILE.rrd", default=None, help="write a Rerun recording")
+    parser.add_argument(
+        "--record",
+        metavar="FILE.rrd",
+        default=None,
+        help="write a Rerun recording, after the results are printed (the path is checked before streaming)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     parser.set_defaults(func=run)
 
@@ -143,9 +160,9 @@ def virtual_controller(
         pty = PtyPort()
         device_link = SerialTransport(pty)
         host_link = SerialTransport.open(url=pty.slave_path)
-    rig = Rig(robot, device_link, config)
-    rig.log_digest = False
     try:
+        rig = Rig(robot, device_link, config)
+        rig.log_digest = False
         yield host_link, rig.step, lambda: rig.tick / config.rate_hz
     finally:
         host_link.close()
@@ -153,21 +170,40 @@ def virtual_controller(
 
 
 def open_external(
-    serial_port: str | None, can_spec: str | None, bitrate: int, log: str | None = None
+    serial_port: str | None,
+    can_spec: str | None,
+    bitrate: int,
+    log: str | None = None,
+    node_id: int = DEFAULT_NODE,
 ) -> Transport:
-    """The host's link to a controller running elsewhere (a process, a board)."""
+    """The host's link to the controller with ``node_id`` running elsewhere (a process, a board)."""
     from protocol.transport import CanTransport, SerialTransport
 
+    if not 0 <= node_id <= MAX_NODE_ID:
+        raise CliError(f"--node: must be 0..{MAX_NODE_ID}, got {node_id}")
     if serial_port is not None:
-        return SerialTransport.open(url=serial_port)
+        return SerialTransport.open(url=serial_port, node_id=node_id)
     assert can_spec is not None
     interface, _, channel = can_spec.partition(":")
     if not interface or not channel:
-        raise ValueError(f"--can: expected INTERFACE:CHANNEL such as slcan:/dev/pts/3, got {can_spec!r}")
+        raise CliError(f"--can: expected INTERFACE:CHANNEL such as slcan:/dev/pts/3, got {can_spec!r}")
     import can
 
-    listener = can.Logger(log) if log else None
-    return CanTransport.open(interface=interface, channel=channel, bitrate=bitrate, listener=listener)
+    listener = None
+    if log:
+        target = writable_path(log, "--log")
+        try:
+            listener = can.Logger(target)
+        except ValueError as exc:  # python-can: a file type it cannot write
+            raise CliError(f"--log: {exc}") from None
+    try:
+        return CanTransport.open(
+            interface=interface, channel=channel, bitrate=bitrate, node_id=node_id, listener=listener
+        )
+    except BaseException:
+        if listener is not None:
+            listener.stop()
+        raise
 
 
 def run_paths(
@@ -259,13 +295,18 @@ def run_paths(
 
 def run(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
-    grid = Grid.for_robot(robot, args.step)
+    grid = _grid(robot, args.step, args.robot)
     start = _index(robot, grid, args.start, "--start")
     goal = _index(robot, grid, args.goal, "--goal")
-    if not args.acceleration_limit > 0:
-        raise ValueError("--acceleration-limit: must be positive")
+    check_limits(robot.limits.velocity_rad_s, args.acceleration_limit, what="--acceleration-limit")
     if not 1 <= args.stream_rate <= 1000:
-        raise ValueError("--stream-rate: must be 1..1000 Hz")
+        raise CliError("--stream-rate: must be 1..1000 Hz")
+    if args.log and not args.can:
+        raise CliError("--log: bus logging needs a CAN link (--can INTERFACE:CHANNEL)")
+    if args.node is not None and not (args.serial or args.can):
+        raise CliError("--node: selects an external controller; needs --serial or --can")
+    if args.record:  # before anything is streamed: a bad path must not cost the run
+        writable_path(args.record, "--record", RecordingError)
     methods = [args.method] + [m for m in args.compare if m != args.method]
     tty = sys.stderr.isatty() and not args.json
 
@@ -273,10 +314,12 @@ def run(args: argparse.Namespace) -> int:
         bar = "#" * round(fraction * 30)
         print(f"\rstreaming {method:<10} [{bar:<30}] {fraction:4.0%}", end="", file=sys.stderr, flush=True)
 
-    if args.log and not args.can:
-        raise ValueError("--log: bus logging needs a CAN link (--can INTERFACE:CHANNEL)")
     external = (
-        open_external(args.serial, args.can, args.bitrate, args.log) if args.serial or args.can else None
+        open_external(
+            args.serial, args.can, args.bitrate, args.log, DEFAULT_NODE if args.node is None else args.node
+        )
+        if args.serial or args.can
+        else None
     )
     done: list[PathSamples] = []
     try:
@@ -297,26 +340,40 @@ def run(args: argparse.Namespace) -> int:
         if tty:
             print(file=sys.stderr)
         if args.record and done:  # keep what was measured before the failure
-            from host.recording import record  # rerun-sdk: imported only when recording
-
-            record(args.record, partial_result(robot, grid, start, goal, done, args.acceleration_limit))
-            print(f"note: recorded the {len(done)} finished path(s) to {args.record}", file=sys.stderr)
+            try:
+                write_recording(
+                    args.record, partial_result(robot, grid, start, goal, done, args.acceleration_limit)
+                )
+            except (HostError, OSError) as exc:  # report it, and still raise the failure that stopped us
+                print(f"note: could not record the {len(done)} finished path(s): {exc}", file=sys.stderr)
+            else:
+                print(f"note: recorded the {len(done)} finished path(s) to {args.record}", file=sys.stderr)
         raise
     finally:
         if external is not None:
             external.close()
     if tty:
         print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
-    if args.record:
-        from host.recording import record  # rerun-sdk: imported only when recording
-
-        record(args.record, result)
-    payload = to_json(result, args)
+    # the results first: if the recording cannot be written after all, nothing measured is lost
     if args.json:
-        print(json.dumps(payload))
+        print(json.dumps(to_json(result, args)), flush=True)
     else:
-        print(render(result, args))
+        print(render(result, args), flush=True)
+    if args.record:
+        write_recording(args.record, result)
+        if not args.json:
+            print(f"recording: {args.record}")
     return 0
+
+
+def write_recording(path: str, result: RunResult) -> None:
+    """:func:`host.recording.record`, its :class:`RecordingError` naming ``--record``."""
+    from host.recording import record  # rerun-sdk: imported only when recording
+
+    try:
+        record(path, result)
+    except RecordingError as exc:
+        raise RecordingError(f"--record: {exc}") from exc
 
 
 def partial_result(
@@ -381,7 +438,7 @@ def paths_table(summaries: list[PathSummary], moves: list[int]) -> list[str]:
             f"saving of {summaries[0].method} against linear: {saving:.1f}% of the supply energy, "
             f"{saving_pct(summaries, copper=True):.1f}% of the copper loss"
         )
-        lines.append("(each path measured over its own window: its duration plus 0.2 s of holding)")
+        lines.append(f"(each path measured over its own window: its duration plus {HOLD_S:g} s of holding)")
     return lines
 
 
@@ -417,6 +474,4 @@ def render(result: RunResult, args: argparse.Namespace) -> str:
         f"{result.simulated_s:.2f} s simulated in {result.wall_s:.2f} s "
         f"({result.simulated_s / result.wall_s:.0f}× real time)",
     ]
-    if args.record:
-        lines.append(f"recording: {args.record}")
     return "\n".join(lines)
