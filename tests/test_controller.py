@@ -193,3 +193,25 @@ def test_wire_conversion_truncates_the_protocols_values(
     ):
         exact = raw * Fraction(repr(kind.scale)) * 2**bits  # the scale as written, exactly
         assert fixed == math.trunc(exact)
+
+
+@pytest.mark.parametrize("preset", ["micro-gearmotor", "sts3215"])
+@settings(max_examples=60, deadline=None)
+@given(turns=st.lists(st.fractions(-1, 1), min_size=3, max_size=3))
+def test_every_preset_builds_and_reads_its_encoder_to_a_quarter_count(
+    robot: Robot, preset: str, turns: list[Fraction]
+) -> None:
+    # Every actuator preset of the robot file must give constants that fit the firmware's 32-bit
+    # words, and the firmware's angle of an encoder reading must be that count's angle (2π/N a
+    # count, in rationals) to well under a count, anywhere in ±1 turn.
+    actuator = robot.preset(preset)
+    k = build_constants(robot, actuator)
+    n = actuator.counts_per_joint_rev
+    per_count = 2 * Fraction(math.pi) / n
+    counts = [math.floor(t * n) for t in turns]
+    ctl = Controller(k)
+    ctl.prime(counts)
+    for c, angle in zip(counts, ctl.position, strict=True):
+        assert abs(Fraction(angle, 1 << 28) - per_count * c) <= per_count / 4
+    limit = 1 << 31
+    assert all(-limit <= getattr(k, f) < limit for f in ("rad_per_count_qn", "vel_per_count_q24"))

@@ -88,7 +88,8 @@ class FirmwareConstants:
     g_elbow_q28: int  # m2 g l2
     inv_2pi_q30: int
     # sensors
-    rad_per_count_q44: int
+    rad_per_count_qn: int  # Q(28 + position_shift): as fine as fits 32 bits, at most Q44
+    position_shift: int  # counts × rad_per_count_qn >> position_shift is the angle in Q28
     vel_per_count_q24: int  # rad/s for one count per tick
     vel_filter_shift: int
     current_per_adc_q24: int
@@ -125,6 +126,11 @@ def build_constants(
         raise ValueError(f"ωn·T = {wn / rate_hz:.2f}: too fast a loop for {rate_hz} Hz (keep it ≤ 0.2)")
     lim = robot.limits
     rad_per_count = 2 * math.pi / a.counts_per_joint_rev
+    # The finest Q format for rad/count that fits int32 (Q44 for a fine motor-side encoder, coarser
+    # for an output-side one of 4096 counts): at least 12 bits of it are kept either way.
+    position_shift = 16
+    while position_shift > 0 and round(rad_per_count * (1 << (28 + position_shift))) >= 2**31:
+        position_shift -= 1
     return FirmwareConstants(
         rate_hz=rate_hz,
         kp_q16=q(wn * wn, 16),
@@ -137,7 +143,8 @@ def build_constants(
         g_shoulder_q28=q((robot.m1 + robot.m2) * robot.g * robot.l1, 28),
         g_elbow_q28=q(robot.m2 * robot.g * robot.l2, 28),
         inv_2pi_q30=q(1 / (2 * math.pi), 30),
-        rad_per_count_q44=q(rad_per_count, 44),
+        rad_per_count_qn=q(rad_per_count, 28 + position_shift),
+        position_shift=position_shift,
         vel_per_count_q24=q(rad_per_count * rate_hz, 24),
         vel_filter_shift=velocity_filter_shift,
         current_per_adc_q24=q(a.current_adc_range_a / (1 << (a.current_adc_bits - 1)), 24),

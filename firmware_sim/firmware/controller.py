@@ -148,7 +148,7 @@ class Controller:
     def prime(self, counts: Vector) -> None:
         """Take the first encoder reading without a velocity step."""
         self.counts = [wrap32(c) for c in counts]
-        self.position = [sat32((c * self.k.rad_per_count_q44) >> 16) for c in self.counts]
+        self.position = [sat32((c * self.k.rad_per_count_qn) >> self.k.position_shift) for c in self.counts]
         self._velocity_q24 = [0, 0, 0]
         self.velocity = [0, 0, 0]
 
@@ -160,7 +160,7 @@ class Controller:
             c = wrap32(counts[j])
             step = wrap32(c - self.counts[j])
             self.counts[j] = c
-            self.position[j] = sat32((c * k.rad_per_count_q44) >> 16)
+            self.position[j] = sat32((c * k.rad_per_count_qn) >> k.position_shift)
             f = self._velocity_q24[j]
             f = sat32(f + ((sat32(step * k.vel_per_count_q24) - f) >> shift))
             self._velocity_q24[j] = f
