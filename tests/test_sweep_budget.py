@@ -6,7 +6,7 @@ import pytest
 
 from firmware_sim.budget import CLOCK_HZ, estimate, while_streaming
 from firmware_sim.rig import Rig
-from firmware_sim.sweep import pose_sweep
+from host.sweep import pose_sweep
 from protocol.robot import Robot
 
 

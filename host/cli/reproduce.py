@@ -140,7 +140,7 @@ def savings(robot: Robot, acceleration_limit: float) -> tuple[RunResult, dict[st
 
 
 def sweep(robot: Robot, step: float) -> tuple[Any, dict[str, float]]:
-    from firmware_sim.sweep import pose_sweep
+    from host.sweep import pose_sweep
 
     result = pose_sweep(robot, step)
     return result, {

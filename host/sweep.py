@@ -5,6 +5,9 @@ compensated), and after ``settle_s`` the power analyzer's readings over ``hold_s
 The measured map is compared with eq. 7's W = τ1² + τ2² (Fig. 3a) by a least-squares line
 P = a·W + b and Pearson's r: the slope is the copper loss per N²·m², the offset what the board and
 the analyzer's offset draw when no torque is needed.
+
+It lives in the host, beside ``run``'s orchestration, because it drives the simulated rig and
+compares it with the host's model: the simulator itself never imports the host.
 """
 
 from __future__ import annotations
