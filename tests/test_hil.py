@@ -28,7 +28,7 @@ from host.recording import read_samples
 from protocol.errors import DeviceFaultError
 from protocol.messages import STREAM_FENCE, DeviceState, FaultCode
 from protocol.robot import load_robot
-from protocol.session import HostClient
+from protocol.session import DeviceConfig, HostClient
 from protocol.transport import CanTransport, SerialTransport
 
 MOVE = ["--start", "0,0", "--goal", "90,0", "--method", "equal-time", "--compare", "linear"]
@@ -63,8 +63,11 @@ class Served:
             self.output.append(line)
             self.lines.put(line)
 
-    def wait_for(self, state: str, applied: int = 0, timeout: float = 20.0) -> re.Match[str]:
-        """Block until a status line shows ``state`` with at least ``applied`` setpoints applied."""
+    def wait_for(
+        self, state: str, applied: int = 0, after_tick: int = 0, timeout: float = 20.0
+    ) -> re.Match[str]:
+        """Block until a status line shows ``state`` with at least ``applied`` setpoints applied,
+        at ``after_tick`` or later."""
         deadline = time.monotonic() + timeout
         while (left := deadline - time.monotonic()) > 0:
             try:
@@ -72,7 +75,7 @@ class Served:
             except queue.Empty:
                 break
             m = STATUS.search(line)
-            if m and m.group(2) == state and int(m.group(4)) >= applied:
+            if m and m.group(2) == state and int(m.group(4)) >= applied and int(m.group(1)) >= after_tick:
                 return m
         raise AssertionError(f"no status {state} with {applied} applied within {timeout} s")
 
@@ -126,6 +129,32 @@ def test_paper_move_over_a_pty_to_a_controller_process(
     capsys: pytest.CaptureFixture[str], serial_device: Served, in_process: dict[str, object]
 ) -> None:
     agree(run_external(capsys, "--serial", serial_device.port), in_process)
+    # The host handed the controller back disabled: its going quiet is not a lost host.
+    done = serial_device.wait_for("DISABLED")
+    assert done.group(3) == "none"
+    later = serial_device.wait_for(
+        "DISABLED", after_tick=int(done.group(1)) + DeviceConfig().host_timeout_ticks + 200
+    )
+    assert later.group(3) == "none"
+
+
+def test_serve_on_a_pty_nobody_opens_keeps_time_and_stops() -> None:
+    # Nobody reads the pty: telemetry fills its buffer, and the controller must go on ticking, honour
+    # --duration and answer SIGTERM (it once blocked forever in a write).
+    served = Served("--serial", "pty", "--duration", "3")
+    try:
+        served.wait_for("DISABLED", after_tick=2500, timeout=10.0)
+        served.proc.wait(timeout=10)
+        assert served.proc.returncode == 0
+    finally:
+        out = served.stop()
+    assert "stopped after 3000 ticks" in out
+    served = Served("--serial", "pty", "--lockstep")
+    try:
+        served.wait_for("DISABLED", after_tick=20_000, timeout=10.0)
+    finally:
+        served.stop()
+        assert served.proc.returncode == 0
 
 
 def test_paper_move_over_python_can_slcan(

@@ -225,3 +225,18 @@ def test_a_poll_reads_no_clock(monkeypatch: pytest.MonkeyPatch) -> None:
     finally:
         monkeypatch.undo()
         a.close()
+
+
+def test_a_pty_nobody_reads_never_blocks_the_writer() -> None:
+    # A device on a pty whose host is absent must go on ticking: the pty takes what fits in its
+    # buffer and the rest is dropped and counted, as a UART without flow control loses it.
+    from protocol.transport.pty import PtyPort
+
+    port = PtyPort()
+    try:
+        frame = bytes(range(1, 37)) + b"\x00"
+        written = sum(port.write(frame) for _ in range(20_000))  # 740 kB, far beyond any buffer
+        assert 0 < written < 20_000 * len(frame)
+        assert port.dropped == 20_000 * len(frame) - written
+    finally:
+        port.close()

@@ -282,6 +282,10 @@ def run_paths(
                 simulated += clock()
         plans.append(result)
         trajectories.append(traj)
+    if client is not None:
+        # Done: hand the controller back disabled (its brakes hold the arm), so that our going
+        # silent is not a lost host and the next host finds no fault latched.
+        client.disable()
     summaries = [summarize(s) for s in samples]
     settings: dict[str, object] = {
         "velocity_limit_rad_s": vmax,

@@ -31,6 +31,7 @@ class PtyPort:
         os.set_blocking(self._master, False)
         self.slave_path = os.ttyname(self._slave)
         self.timeout: float | None = 0.0
+        self.dropped = 0  # bytes written while the pty's buffer was full (nobody reading)
         self._closed = False
 
     def fileno(self) -> int:
@@ -59,17 +60,17 @@ class PtyPort:
             raise TransportClosedError(f"pty read failed: {exc}") from exc
 
     def write(self, data: bytes) -> int:
-        view = memoryview(data)
-        while view:
-            try:
-                written = os.write(self._master, view)
-            except BlockingIOError:
-                select.select([], [self._master], [], 1.0)
-                continue
-            except OSError as exc:
-                raise TransportClosedError(f"pty write failed: {exc}") from exc
-            view = view[written:]
-        return len(data)
+        """Write what the pty takes now and drop the rest, as a UART without flow control loses
+        bytes nobody reads: a device must never block on a host that is absent or slow (the
+        framing resynchronises at the next delimiter). Dropped bytes are counted in ``dropped``."""
+        try:
+            written = os.write(self._master, data)
+        except BlockingIOError:
+            written = 0
+        except OSError as exc:
+            raise TransportClosedError(f"pty write failed: {exc}") from exc
+        self.dropped += len(data) - written
+        return written
 
     def close(self) -> None:
         if not self._closed:
