@@ -22,6 +22,7 @@ import sys
 import time
 from collections.abc import Sequence
 from types import FrameType
+from typing import NoReturn
 
 from firmware_sim.analyzer import AnalyzerConfig
 from firmware_sim.errors import SimConfigError
@@ -36,16 +37,24 @@ from protocol.transport.base import Transport
 __all__ = ["main"]
 
 
+HELP = (__doc__ or "").replace("``", "")  # the module doc, as plain text for --help
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one ``error: …`` line naming the command (and exit 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="armsim-device", description=__doc__.split("\n\n")[0] if __doc__ else None
-    )
+    parser = Parser(prog="armsim-device", description=HELP.split("\n\n")[0])
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=Parser)
     serve = sub.add_parser(
         "serve",
         help="run the virtual controller until stopped",
-        description=__doc__,
+        description=HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     link = serve.add_mutually_exclusive_group(required=True)

@@ -278,5 +278,16 @@ def read_samples(path: str | Path) -> tuple[list[PathSamples], dict[str, Any]]:
     if not found or not run:
         raise RecordingError(f"{path} holds no armsim run (no paths/*/samples)")
     order = [str(m) for m in run["methods"]]
-    run["settings"] = dict(str(item).split("=", 1) for item in run.get("settings", []))
+    pairs = (str(item).split("=", 1) for item in run.get("settings", []))
+    run["settings"] = {key: _setting_value(value) for key, value in pairs}
     return [found[m] for m in order if m in found], run
+
+
+def _setting_value(text: str) -> int | float | str:
+    """A recorded setting as ``run`` had it: an int or a float if it reads as one, else the text."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text

@@ -77,6 +77,8 @@ def test_replay_reproduces_the_run_exactly(
     assert main(["replay", str(path), "--json"]) == 0
     replayed = json.loads(capsys.readouterr().out)
     assert replayed["paths"] == doc["paths"] and replayed["saving_pct"] == doc["saving_pct"]
+    settings = replayed["settings"]
+    assert settings and all(doc[key] == value for key, value in settings.items())  # numbers as numbers
 
 
 def test_recording_passes_rerun_verify(recorded: tuple[dict[str, object], Path]) -> None:

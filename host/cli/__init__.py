@@ -3,7 +3,8 @@
 Errors of the host's and the protocol's error trees (``host.errors``, ``protocol.errors``: bad input,
 a failed link or stream, a bad file), ``OSError`` and ``ValueError`` (a value the in-process simulator
 cannot represent) become ``error: <message>`` on stderr and exit status 1 (argparse's own usage
-errors exit with 2); ``--debug`` shows the traceback instead. Anything else keeps its traceback.
+errors, one ``error:`` line too, exit with 2); ``--debug`` shows the traceback instead. Anything
+else keeps its traceback.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from host.cli import plan, replay, reproduce, run
 from host.errors import HostError
@@ -21,8 +23,15 @@ __all__ = ["build_parser", "main"]
 SUBCOMMANDS = (plan, run, replay, reproduce)
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one ``error: …`` line naming the command (and exit 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="armhost",
         description=(
             "Host side of the arm simulator: plans minimum gravity-holding-energy joint paths "
@@ -30,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=Parser)
     for module in SUBCOMMANDS:
         module.add_parser(sub)
     return parser

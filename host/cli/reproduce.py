@@ -38,7 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     parser = sub.add_parser(
         "reproduce",
         help="run the paper's experiments and compare with its figures",
-        description=__doc__.split("\n\n")[0] if __doc__ else None,
+        description=__doc__.split("\n\n")[0].replace("``", "") if __doc__ else None,
     )
     parser.add_argument("--robot", metavar="FILE", default=None, help="robot description TOML")
     parser.add_argument(

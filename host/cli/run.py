@@ -84,7 +84,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "--transport",
         choices=("can", "serial"),
         default="can",
-        help="link to the in-process controller: python-can virtual bus or serial on a pty",
+        help="link to the in-process controller: python-can virtual bus or serial on a pty (default: can)",
     )
     external = parser.add_mutually_exclusive_group()
     external.add_argument(
