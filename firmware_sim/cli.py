@@ -190,7 +190,8 @@ def status(rig: Rig, pacer: Pacer | None, elapsed: float) -> str:
     faults = [c.name for c in FaultCode if c and ep.faults & (1 << c)]
     line = (
         f"t={elapsed:7.2f} s tick {rig.tick} {ep.state.name} faults {','.join(faults) or 'none'} "
-        f"applied {ep.applied} θ=({math.degrees(rig.state[1]):.1f}°, {math.degrees(rig.state[2]):.1f}°)"
+        f"applied {ep.taken} streams {ep.streams_ended} "
+        f"θ=({math.degrees(rig.state[1]):.1f}°, {math.degrees(rig.state[2]):.1f}°)"
     )
     if pacer is not None and pacer.recent:
         recent = sorted(pacer.recent)

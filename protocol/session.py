@@ -131,11 +131,13 @@ class DeviceEndpoint:
         self.session: int | None = None
         self._last_command: CommandResult | None = None
         self.rejected = 0  # setpoints answered with Reject
+        self.taken = 0  # setpoints applied (taken from the FIFO when due), over every session
+        self.streams_ended = 0  # streams ended by STOP, DISABLE or CLEAR_FAULT, over every session
 
     def _reset_stream(self) -> None:
         self.fifo.clear()
         self.expected_seq = 0
-        self.applied = 0  # setpoints taken from the FIFO since the session began
+        self.applied = 0  # retired since the session began: taken, dropped or fenced (for the credit)
         self.last_applied_seq = 0
         self._ack_due = False
         self._ack_flags = AckFlags.NONE
@@ -169,6 +171,7 @@ class DeviceEndpoint:
         while fifo and fifo[0].target_tick <= tick:
             due.append(fifo.popleft())
         self.applied += len(due)
+        self.taken += len(due)
         self.last_applied_seq = due[-1].seq
         self._ack_due = True
         return due
@@ -186,6 +189,7 @@ class DeviceEndpoint:
         ignored."""
         self.expected_seq = (self.expected_seq + STREAM_FENCE) & 0xFFFF
         self.applied += STREAM_FENCE
+        self.streams_ended += 1
 
     def peek(self) -> Setpoint | None:
         """The next setpoint in the FIFO (for interpolation), or ``None``."""

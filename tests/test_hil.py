@@ -26,7 +26,7 @@ from firmware_sim.rig import RigConfig
 from host.cli import main
 from host.recording import read_samples
 from protocol.errors import DeviceFaultError
-from protocol.messages import STREAM_FENCE, DeviceState, FaultCode
+from protocol.messages import DeviceState, FaultCode
 from protocol.robot import load_robot
 from protocol.session import DeviceConfig, HostClient
 from protocol.transport import CanTransport, SerialTransport
@@ -34,7 +34,7 @@ from protocol.transport import CanTransport, SerialTransport
 MOVE = ["--start", "0,0", "--goal", "90,0", "--method", "equal-time", "--compare", "linear"]
 
 
-STATUS = re.compile(r"tick (\d+) (\w+) faults (\S+) applied (\d+)")
+STATUS = re.compile(r"tick (\d+) (\w+) faults (\S+) applied (\d+) streams (\d+)")
 
 
 class Served:
@@ -64,10 +64,10 @@ class Served:
             self.lines.put(line)
 
     def wait_for(
-        self, state: str, applied: int = 0, after_tick: int = 0, timeout: float = 20.0
+        self, state: str, applied: int = 0, after_tick: int = 0, streams: int = 0, timeout: float = 20.0
     ) -> re.Match[str]:
-        """Block until a status line shows ``state`` with at least ``applied`` setpoints applied,
-        at ``after_tick`` or later."""
+        """Block until a status line shows ``state`` with at least ``applied`` setpoints applied and
+        ``streams`` streams ended, at ``after_tick`` or later."""
         deadline = time.monotonic() + timeout
         while (left := deadline - time.monotonic()) > 0:
             try:
@@ -75,7 +75,13 @@ class Served:
             except queue.Empty:
                 break
             m = STATUS.search(line)
-            if m and m.group(2) == state and int(m.group(4)) >= applied and int(m.group(1)) >= after_tick:
+            if (
+                m
+                and m.group(2) == state
+                and int(m.group(4)) >= applied
+                and int(m.group(1)) >= after_tick
+                and int(m.group(5)) >= streams
+            ):
                 return m
         raise AssertionError(f"no status {state} with {applied} applied within {timeout} s")
 
@@ -225,9 +231,9 @@ def test_controller_killed_gives_a_clear_error_and_keeps_the_recording(tmp_path:
         stderr=subprocess.PIPE,
         text=True,
     )
-    # The first path has ended (its STOP fenced the sequence on by STREAM_FENCE) and the host has
-    # gone on: the second is under way, or the move to its start.
-    served.wait_for("STREAMING", applied=STREAM_FENCE + 10)
+    # The first path has ended (its STOP ended the stream) and the host has gone on: the second is
+    # under way, or the move to its start.
+    served.wait_for("STREAMING", streams=1)
     os.kill(served.proc.pid, signal.SIGKILL)
     served.proc.wait()
     _, err = host.communicate(timeout=15)
