@@ -19,6 +19,7 @@ def test_python_example_runs() -> None:
             [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True
         )
         assert out.stdout.split("\n")[: len(expected)] == expected
+        assert out.stderr == ""  # no warnings either (e.g. of a bus left open)
 
 
 # Figures that are timings (they vary run to run); everything else in an output must match.
