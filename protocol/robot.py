@@ -135,7 +135,12 @@ def load_robot(path: str | Path | None = None) -> Robot:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise RobotDescriptionError(f"robot file {where!r} is not valid TOML: {exc}") from exc
-    return parse_robot(data)
+    try:
+        return parse_robot(data)
+    except RobotDescriptionError as exc:  # say which file, keep the key
+        error = RobotDescriptionError(f"robot file {where!r}: {exc}")
+        error.key = exc.key
+        raise error from exc
 
 
 def parse_robot(data: dict[str, Any]) -> Robot:
@@ -229,7 +234,8 @@ class _Table:
     def _get(self, name: str) -> Any:
         self._seen.add(name)
         if name not in self._data:
-            raise RobotDescriptionError("missing", self._key(name))
+            where = f"table [{self._prefix}]" if self._prefix else "the file"
+            raise RobotDescriptionError(f"missing: {where} has no key {name!r}", self._key(name))
         return self._data[name]
 
     def table(self, name: str) -> _Table:
