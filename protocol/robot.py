@@ -138,7 +138,7 @@ def load_robot(path: str | Path | None = None) -> Robot:
     try:
         return parse_robot(data)
     except RobotDescriptionError as exc:  # say which file, keep the key
-        error = RobotDescriptionError(f"robot file {where!r}: {exc}")
+        error = RobotDescriptionError(f"{exc} (in robot file {where!r})")
         error.key = exc.key
         raise error from exc
 
