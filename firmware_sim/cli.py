@@ -116,7 +116,7 @@ def open_link(args: argparse.Namespace) -> tuple[Transport, str]:
         return CanTransport(bus, args.node), f"slcan: {bus.slave_path}"
     interface, _, channel = args.can.partition(":")
     if not interface or not channel:
-        raise ValueError(f"--can: expected slcan-pty or INTERFACE:CHANNEL, got {args.can!r}")
+        raise SimConfigError(f"--can: expected slcan-pty or INTERFACE:CHANNEL, got {args.can!r}")
     return CanTransport.open(interface=interface, channel=channel, node_id=args.node), f"can: {args.can}"
 
 

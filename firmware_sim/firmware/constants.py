@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from firmware_sim.errors import SimConfigError
 from protocol.fixed import Fixed
 from protocol.messages import ANGLE, TORQUE, VELOCITY
 from protocol.robot import Actuator, Robot
@@ -46,7 +47,7 @@ def counts_per_unit(kind: Fixed) -> int:
     """Wire counts per unit of a protocol field (1 / scale), which must be a whole number."""
     counts = round(1 / kind.scale)
     if not math.isclose(counts * kind.scale, 1.0, rel_tol=1e-12):
-        raise ValueError(f"the wire scale {kind.scale!r} {kind.unit} is not 1/integer")
+        raise SimConfigError(f"the wire scale {kind.scale!r} {kind.unit} is not 1/integer")
     return counts
 
 
@@ -60,7 +61,10 @@ def q(value: float, bits: int) -> int:
     """round(value · 2^bits), checked to fit int32."""
     raw = round(value * (1 << bits))
     if not -(2**31) <= raw < 2**31:
-        raise ValueError(f"{value!r} does not fit Q{bits} in 32 bits")
+        raise SimConfigError(
+            f"{value!r} does not fit Q{bits} in 32 bits: "
+            "the robot or actuator is outside what the firmware represents"
+        )
     return raw
 
 
@@ -120,10 +124,10 @@ def build_constants(
     """The integer constants for ``robot`` driven by ``actuator`` (default: the robot's preset)."""
     a = actuator or robot.actuator
     if not 100 <= rate_hz <= 20000:
-        raise ValueError("rate_hz must be 100..20000")
+        raise SimConfigError("rate_hz must be 100..20000")
     wn = 2 * math.pi * natural_frequency_hz
     if wn / rate_hz > 0.2:
-        raise ValueError(f"ωn·T = {wn / rate_hz:.2f}: too fast a loop for {rate_hz} Hz (keep it ≤ 0.2)")
+        raise SimConfigError(f"ωn·T = {wn / rate_hz:.2f}: too fast a loop for {rate_hz} Hz (keep it ≤ 0.2)")
     lim = robot.limits
     rad_per_count = 2 * math.pi / a.counts_per_joint_rev
     # The finest Q format for rad/count that fits int32 (Q44 for a fine motor-side encoder, coarser
