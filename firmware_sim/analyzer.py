@@ -20,6 +20,8 @@ from __future__ import annotations
 import random
 from dataclasses import dataclass, field
 
+from firmware_sim.errors import SimConfigError
+
 __all__ = ["AnalyzerConfig", "PowerAnalyzer", "Reading"]
 
 VOLTAGE_RANGES = (15.0, 30.0, 60.0, 100.0, 150.0, 300.0, 600.0, 1000.0)
@@ -60,6 +62,8 @@ class PowerAnalyzer:
 
     def __post_init__(self) -> None:
         c = self.config
+        if c.keep_readings is not None and c.keep_readings < 1:
+            raise SimConfigError(f"keep_readings must be at least 1 (or None for all), got {c.keep_readings}")
         self._rng = random.Random(c.seed)
         self._errors: dict[tuple[float, float], tuple[float, float]] = {}
         self.voltage_range = c.voltage_range

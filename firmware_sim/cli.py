@@ -76,7 +76,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--lockstep", dest="realtime", action="store_false", help="run ticks as fast as possible"
     )
     serve.add_argument("--robot", metavar="FILE", default=None, help="robot description TOML")
-    serve.add_argument("--node", type=int, default=1, help="node id 0..31 (default: 1)")
+    serve.add_argument(
+        "--node",
+        type=int,
+        default=DeviceConfig().node_id,
+        help=f"node id 0..{MAX_NODE_ID} (default: {DeviceConfig().node_id})",
+    )
     serve.add_argument(
         "--initial", default="0,0", metavar="θ1,θ2", help="pose at power-up, degrees (default: 0,0)"
     )
@@ -138,14 +143,19 @@ def serve_command(args: argparse.Namespace) -> int:
         raise SimConfigError(f"--status-every: expected seconds ≥ 0, got {args.status_every:g}")
     if not args.duration > 0:  # NaN fails too; inf is the default (until stopped)
         raise SimConfigError(f"--duration: expected seconds > 0, got {args.duration:g}")
-    transport, where = open_link(args)
     config = RigConfig(
         initial_deg=(0.0, t1, t2),
         telemetry_ticks=args.telemetry_every,
         device=DeviceConfig(node_id=args.node),
-        analyzer=AnalyzerConfig(keep_readings=1200),  # the last minute; the host has them all
+        # the last minute of readings (the host has them all): memory stays bounded while serving
+        analyzer=AnalyzerConfig(keep_readings=round(60 / AnalyzerConfig().update_interval_s)),
     )
-    rig = Rig(robot, transport, config)
+    transport, where = open_link(args)
+    try:
+        rig = Rig(robot, transport, config)  # raises SimConfigError for a robot it cannot represent
+    except BaseException:
+        transport.close()
+        raise
     rig.log_digest = False
     stop = [False]
 

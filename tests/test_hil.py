@@ -136,7 +136,28 @@ def test_paper_move_over_a_pty_to_a_controller_process(
 ) -> None:
     agree(run_external(capsys, "--serial", serial_device.port), in_process)
     # The host handed the controller back disabled: its going quiet is not a lost host.
-    done = serial_device.wait_for("DISABLED")
+    done = serial_device.wait_for("DISABLED", streams=4)  # two paths, the move between, the DISABLE
+    assert done.group(3) == "none"
+    later = serial_device.wait_for(
+        "DISABLED", after_tick=int(done.group(1)) + DeviceConfig().host_timeout_ticks + 200
+    )
+    assert later.group(3) == "none"
+
+
+def test_host_interrupted_mid_stream_hands_the_controller_back_disabled(serial_device: Served) -> None:
+    # Ctrl-C (or any failure) in the middle of a path: the host still disables the controller on
+    # its way out, so no HOST_LOST is left behind for the next host.
+    host = subprocess.Popen(
+        [sys.executable, "-m", "host", "run", *MOVE, "--serial", serial_device.port],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    serial_device.wait_for("STREAMING", applied=20)
+    host.send_signal(signal.SIGINT)
+    _, err = host.communicate(timeout=15)
+    assert host.returncode == 130 and err.strip().splitlines()[-1] == "error: interrupted"
+    done = serial_device.wait_for("DISABLED", streams=1, timeout=5.0)  # DISABLE ended the stream
     assert done.group(3) == "none"
     later = serial_device.wait_for(
         "DISABLED", after_tick=int(done.group(1)) + DeviceConfig().host_timeout_ticks + 200

@@ -233,7 +233,7 @@ def test_pacer_keeps_the_timeline_through_a_stall_and_attributes_it() -> None:
 
 def test_pacer_quantiles_match_exact_order_statistics_to_one_microsecond() -> None:
     # Lateness drawn from a known list by a scripted clock; the histogram's quantiles against the
-    # exact order statistics of that list (statistics.quantiles is the independent reference).
+    # exact order statistics of that list (its sorted values and statistics.median).
     import random
     import statistics
 
@@ -279,3 +279,28 @@ def test_analyzer_keeps_a_bounded_history_when_asked(robot: Robot) -> None:
             r.step()
     assert 10 <= len(rig.analyzer.readings) <= 20 and len(full.analyzer.readings) == 60
     assert rig.analyzer.readings[-10:] == full.analyzer.readings[-10:]  # the newest, unchanged
+
+
+@pytest.mark.parametrize("vmax", [2.1, 2.1236, 1.0004])
+def test_a_setpoint_at_the_limit_passes_whatever_the_limits_digits(robot: Robot, vmax: float) -> None:
+    # The host moves at exactly the limit and the wire carries the nearest 1 mrad/s, which may lie
+    # above a limit that is not a whole number of mrad/s: that setpoint is the limit, and passes;
+    # one wire count more is beyond it.
+    import dataclasses
+
+    limited = dataclasses.replace(robot, limits=dataclasses.replace(robot.limits, velocity_rad_s=vmax))
+    rig = Rig(limited, None)
+    pose = (0.0, 1.0, 0.0)
+    at = Setpoint(0, 0, pose, (0.0, vmax, -vmax), (0.0,) * 3)
+    assert rig._validate(at) is None
+    over = math.ceil(vmax / VELOCITY.scale - 1e-9) * VELOCITY.scale + VELOCITY.scale
+    assert rig._validate(Setpoint(0, 0, pose, (0.0, over, 0.0), (0.0,) * 3)) is FaultCode.VELOCITY_LIMIT
+
+
+@pytest.mark.parametrize("keep", [0, -5])
+def test_analyzer_refuses_a_history_it_cannot_keep(keep: int) -> None:
+    from firmware_sim.analyzer import AnalyzerConfig, PowerAnalyzer
+    from firmware_sim.errors import SimConfigError
+
+    with pytest.raises(SimConfigError, match="keep_readings"):
+        PowerAnalyzer(AnalyzerConfig(keep_readings=keep))

@@ -227,16 +227,42 @@ def test_a_poll_reads_no_clock(monkeypatch: pytest.MonkeyPatch) -> None:
         a.close()
 
 
-def test_a_pty_nobody_reads_never_blocks_the_writer() -> None:
-    # A device on a pty whose host is absent must go on ticking: the pty takes what fits in its
-    # buffer and the rest is dropped and counted, as a UART without flow control loses it.
-    from protocol.transport.pty import PtyPort
+def test_a_pty_nobody_reads_never_blocks_the_writer_and_never_cuts_a_frame() -> None:
+    # A device on a pty whose host is absent must go on ticking: while the pty is full, frames are
+    # dropped whole and counted (as a UART without flow control loses them); none is ever cut, so a
+    # reader that comes back gets only whole frames.
+    import select
+
+    import serial
+
+    from protocol.framing import Deframer, encode_frame
+    from protocol.messages import decode
 
     port = PtyPort()
+    reader = serial.serial_for_url(port.slave_path, timeout=0)
+
+    def drain() -> bytes:
+        got = bytearray()
+        while select.select([reader], [], [], 0.05)[0]:
+            got += reader.read(reader.in_waiting or 1)
+        return bytes(got)
+
     try:
-        frame = bytes(range(1, 37)) + b"\x00"
-        written = sum(port.write(frame) for _ in range(20_000))  # 740 kB, far beyond any buffer
-        assert 0 < written < 20_000 * len(frame)
-        assert port.dropped == 20_000 * len(frame) - written
+        beats = [Heartbeat(k, DeviceState.HOLDING, 0) for k in range(20_000)]
+        frames = [encode_frame(b.ID, 1, b.encode(), 0) for b in beats]
+        taken = [port.write(f) for f in frames]  # far more than any pty buffer takes
+        assert all(t in (0, len(f)) for t, f in zip(taken, frames, strict=True))
+        total = sum(map(len, frames))
+        assert 0 < sum(taken) < total and port.dropped == total - sum(taken)
+        received = drain()
+        for _ in range(2):  # a frame the pty took only part of is finished by the next write
+            assert port.write(frames[0]) == len(frames[0])
+            received += drain()
+        deframer = Deframer(0)
+        decoded = [decode(f.msg_id, f.payload) for f in deframer.feed(received)]
+        assert deframer.bad_frames == 0 and deframer.dropped_bytes == 0
+        kept = [b for b, t in zip(beats, taken, strict=True) if t]
+        assert decoded == [*kept, beats[0], beats[0]]
     finally:
+        reader.close()
         port.close()

@@ -51,6 +51,12 @@ def counts_per_unit(kind: Fixed) -> int:
     return counts
 
 
+def wire_ceiling(value: float, kind: Fixed) -> float:
+    """``value`` rounded up to the wire's resolution: a limit as a setpoint can carry it (a host that
+    moves at exactly the limit sends the nearest wire count, which may lie just above it)."""
+    return math.ceil(value / kind.scale - 1e-9) * kind.scale
+
+
 # The setpoint's wire scales (protocol.messages), as the integers the firmware divides by.
 WIRE_ANGLE_PER_RAD = counts_per_unit(ANGLE)
 WIRE_VELOCITY_PER_RAD_S = counts_per_unit(VELOCITY)
@@ -164,6 +170,6 @@ def build_constants(
         position_max_q28=tuple(
             q(math.radians(r[1]), 28) for r in (lim.theta0_deg, lim.theta1_deg, lim.theta2_deg)
         ),  # type: ignore[arg-type]
-        velocity_limit_q16=q(lim.velocity_rad_s, 16),
+        velocity_limit_q16=q(wire_ceiling(lim.velocity_rad_s, VELOCITY), 16),
         hold_decel_q16_per_tick=q(hold_deceleration / rate_hz, 16),
     )

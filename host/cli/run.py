@@ -29,6 +29,7 @@ from host.powermap import power_map
 from host.streaming import HOLD_S, PathSamples, PathSummary, move_to, stream, summarize
 from host.trajectory import MAX_RAMP_S, Trajectory, check_limits, from_path
 from protocol.can_mapping import MAX_NODE_ID
+from protocol.errors import ProtocolError
 from protocol.messages import FAULT_TEXT, FaultCode
 from protocol.robot import Robot, load_robot
 from protocol.session import DeviceConfig, HostClient
@@ -242,50 +243,55 @@ def run_paths(
             client.clear_fault()
             print(f"note: the controller had latched: {'; '.join(names)} (cleared)", file=sys.stderr)
         client.enable()
-    for method in methods:
-        result = plan(costs, grid, start, goal, method, velocity_limit_rad_s=vmax)
-        traj = from_path(
-            np.radians(result.path_deg), velocity_limit=vmax, acceleration_limit=acceleration_limit
-        )
-        every = max(1, round(traj.rate_hz / stream_rate))
-        report = (lambda f, m=method: progress(m, f)) if progress else None
-        resistance = robot.actuator.resistance_ohm
-        if client is not None:
-            t0 = time.perf_counter()
-            target = (float(traj.q[0, 0]), float(traj.q[0, 1]))
-            move_to(client, target, velocity_limit=vmax, acceleration_limit=acceleration_limit)
-            samples.append(
-                stream(
-                    client,
-                    traj,
-                    method=method,
-                    resistance_ohm=resistance,
-                    every=every,
-                    lead_s=0.25,  # the telemetered tick is stale by the link's latency
-                    progress=report,
-                )
+    try:
+        for method in methods:
+            result = plan(costs, grid, start, goal, method, velocity_limit_rad_s=vmax)
+            traj = from_path(
+                np.radians(result.path_deg), velocity_limit=vmax, acceleration_limit=acceleration_limit
             )
-            simulated += time.perf_counter() - t0
-        else:
-            start_deg = (float(result.path_deg[0, 0]), float(result.path_deg[0, 1]))
-            with virtual_controller(robot, start_deg, transport) as (link, step, clock):
-                lockstep = HostClient(
-                    link, clock=clock, idle=step, reply_timeout=0.05, retries=20, device_timeout=2.0
-                )
-                lockstep.connect()
-                lockstep.enable()
+            every = max(1, round(traj.rate_hz / stream_rate))
+            report = (lambda f, m=method: progress(m, f)) if progress else None
+            resistance = robot.actuator.resistance_ohm
+            if client is not None:
+                t0 = time.perf_counter()
+                target = (float(traj.q[0, 0]), float(traj.q[0, 1]))
+                move_to(client, target, velocity_limit=vmax, acceleration_limit=acceleration_limit)
                 samples.append(
                     stream(
-                        lockstep, traj, method=method, resistance_ohm=resistance, every=every, progress=report
+                        client,
+                        traj,
+                        method=method,
+                        resistance_ohm=resistance,
+                        every=every,
+                        lead_s=0.25,  # the telemetered tick is stale by the link's latency
+                        progress=report,
                     )
                 )
-                simulated += clock()
-        plans.append(result)
-        trajectories.append(traj)
-    if client is not None:
-        # Done: hand the controller back disabled (its brakes hold the arm), so that our going
-        # silent is not a lost host and the next host finds no fault latched.
-        client.disable()
+                simulated += time.perf_counter() - t0
+            else:
+                start_deg = (float(result.path_deg[0, 0]), float(result.path_deg[0, 1]))
+                with virtual_controller(robot, start_deg, transport) as (link, step, clock):
+                    lockstep = HostClient(
+                        link, clock=clock, idle=step, reply_timeout=0.05, retries=20, device_timeout=2.0
+                    )
+                    lockstep.connect()
+                    lockstep.enable()
+                    samples.append(
+                        stream(
+                            lockstep,
+                            traj,
+                            method=method,
+                            resistance_ohm=resistance,
+                            every=every,
+                            progress=report,
+                        )
+                    )
+                    simulated += clock()
+            plans.append(result)
+            trajectories.append(traj)
+    finally:
+        if client is not None:
+            hand_back(client)
     summaries = [summarize(s) for s in samples]
     settings: dict[str, object] = {
         "velocity_limit_rad_s": vmax,
@@ -295,6 +301,16 @@ def run_paths(
     }
     wall = time.perf_counter() - began
     return RunResult(robot, grid, costs, plans, trajectories, samples, summaries, wall, simulated, settings)
+
+
+def hand_back(client: HostClient) -> None:
+    """Leave an external controller disabled (its brakes hold the arm), whether the run finished,
+    failed or was interrupted: a host that goes quiet after this is not a lost host, and the next
+    one finds no fault latched. Best effort: a link already gone gets a note, not a second error."""
+    try:
+        client.disable()
+    except (ProtocolError, OSError) as exc:
+        print(f"note: could not disable the controller: {exc}", file=sys.stderr)
 
 
 def run(args: argparse.Namespace) -> int:

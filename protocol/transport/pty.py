@@ -24,6 +24,7 @@ class PtyPort:
 
     def __init__(self) -> None:
         self._master, self._slave = os.openpty()
+        self._rest = b""  # the end of a frame the pty took only part of, sent before anything else
         tty.setraw(self._slave)  # no echo, no line discipline: bytes pass untouched
         attrs = termios.tcgetattr(self._master)
         attrs[3] &= ~termios.ECHO
@@ -60,17 +61,30 @@ class PtyPort:
             raise TransportClosedError(f"pty read failed: {exc}") from exc
 
     def write(self, data: bytes) -> int:
-        """Write what the pty takes now and drop the rest, as a UART without flow control loses
-        bytes nobody reads: a device must never block on a host that is absent or slow (the
-        framing resynchronises at the next delimiter). Dropped bytes are counted in ``dropped``."""
+        """Write ``data`` (one frame or line) without ever blocking, as a UART without flow control
+        sends whether or not anyone listens: a device must not stall on a host that is absent or
+        slow. Frames are never cut: if the pty takes only part of one, the rest goes out before
+        anything else (at the next write); while that rest cannot go out, new frames are dropped
+        whole and counted in ``dropped`` (bytes). Returns the bytes taken (all or none)."""
+        if self._rest:
+            self._rest = self._rest[self._send(self._rest) :]
+            if self._rest:
+                self.dropped += len(data)
+                return 0
+        sent = self._send(data)
+        if sent == 0 and data:
+            self.dropped += len(data)
+            return 0
+        self._rest = data[sent:]
+        return len(data)
+
+    def _send(self, data: bytes) -> int:
         try:
-            written = os.write(self._master, data)
+            return os.write(self._master, data)
         except BlockingIOError:
-            written = 0
+            return 0
         except OSError as exc:
             raise TransportClosedError(f"pty write failed: {exc}") from exc
-        self.dropped += len(data) - written
-        return written
 
     def close(self) -> None:
         if not self._closed:
