@@ -109,7 +109,7 @@ def main() -> int:
     )
     print(
         f"{'lockstep, streaming over virtual CAN':<48}{rows['over_can_rtf']:>9.1f}x  {'1x':>8}  "
-        f"{rows['over_can_rtf']:.1f} (target ≥ 20)"
+        f"{rows['over_can_rtf']:.1f} (host, link and protocol included; no target)"
     )
     print(
         f"ISR cycle budget on {rows['mcu']}: {rows['isr_cycles']} cycles = {rows['isr_us']:.1f} µs "
