@@ -266,3 +266,25 @@ def test_a_pty_nobody_reads_never_blocks_the_writer_and_never_cuts_a_frame() -> 
     finally:
         reader.close()
         port.close()
+
+
+def test_a_transports_own_log_marks_sent_frames_tx_and_stamps_them(tmp_path: Path) -> None:
+    # `armhost run --log` attaches a can.Logger to the host's transport: what it sent must read back
+    # as Tx frames with the wall-clock time, like the Rx frames the bus stamps, in one timeline.
+    channel = f"log-{os.getpid()}"
+    path = tmp_path / "bus.asc"
+    host = CanTransport.open(channel=channel, listener=can.Logger(str(path)))
+    device = CanTransport.open(channel=channel)
+    try:
+        host.send(SAMPLES[0])
+        assert device.recv(1.0) == SAMPLES[0]
+        device.send(SAMPLES[1])
+        assert host.recv(1.0) == SAMPLES[1]
+    finally:
+        host.close()
+        device.close()
+    frames = list(can.LogReader(str(path)))
+    sent = len(to_frames(SAMPLES[0], 1, host.seed))
+    assert [f.is_rx for f in frames] == [False] * sent + [True] * (len(frames) - sent)
+    stamps = [f.timestamp for f in frames]
+    assert stamps == sorted(stamps) and stamps[-1] - stamps[0] < 5.0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import time
 from typing import Any
 
 import can
@@ -98,7 +99,8 @@ class CanTransport(Transport):
                     arbitration_id=arbitration_id, data=data, is_extended_id=False, check=True
                 )
                 self.bus.send(frame)
-                if self.listener is not None:
+                if self.listener is not None:  # logged as a Tx frame, stamped as received ones are
+                    frame.timestamp, frame.is_rx = time.time(), False
                     self.listener(frame)
         except can.CanError as exc:
             raise TransportClosedError(f"CAN send failed: {exc}") from exc
