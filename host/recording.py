@@ -283,8 +283,11 @@ def read_samples(path: str | Path) -> tuple[list[PathSamples], dict[str, Any]]:
     return [found[m] for m in order if m in found], run
 
 
-def _setting_value(text: str) -> int | float | str:
-    """A recorded setting as ``run`` had it: an int or a float if it reads as one, else the text."""
+def _setting_value(text: str) -> bool | int | float | str:
+    """A recorded setting as ``run`` had it: a bool, an int or a float if it reads as one, else the
+    text."""
+    if text in ("True", "False"):
+        return text == "True"
     for kind in (int, float):
         try:
             return kind(text)

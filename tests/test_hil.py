@@ -261,7 +261,9 @@ def test_controller_killed_gives_a_clear_error_and_keeps_the_recording(tmp_path:
     assert host.returncode != 0
     assert err.strip().splitlines()[-1].startswith("error: ")
     assert "Traceback" not in err
-    samples, _ = read_samples(record)  # what was measured before the controller died
+    samples, run = read_samples(record)  # what was measured before the controller died
+    link_label = f"serial {served.port}" if link == "serial" else f"can slcan:{served.port}"
+    assert run["settings"]["transport"] == link_label and run["settings"]["partial"] is True
     assert [s.method for s in samples] == ["equal-time"]
     if link == "slcan":
         frames = list(can.LogReader(str(log)))

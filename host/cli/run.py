@@ -341,6 +341,8 @@ def run(args: argparse.Namespace) -> int:
         if args.serial or args.can
         else None
     )
+    # what the run went over, as it is recorded: the in-process link, or the external port
+    link = f"serial {args.serial}" if args.serial else f"can {args.can}" if args.can else args.transport
     done: list[PathSamples] = []
     try:
         result = run_paths(
@@ -351,7 +353,7 @@ def run(args: argparse.Namespace) -> int:
             methods,
             acceleration_limit=args.acceleration_limit,
             stream_rate=args.stream_rate,
-            transport=args.transport,
+            transport=link,
             external=external,
             progress=progress if tty else None,
             done=done,
@@ -362,7 +364,10 @@ def run(args: argparse.Namespace) -> int:
         if args.record and done:  # keep what was measured before the failure
             try:
                 write_recording(
-                    args.record, partial_result(robot, grid, start, goal, done, args.acceleration_limit)
+                    args.record,
+                    partial_result(
+                        robot, grid, start, goal, done, args.acceleration_limit, args.stream_rate, link
+                    ),
                 )
             except (HostError, OSError) as exc:  # report it, and still raise the failure that stopped us
                 print(f"note: could not record the {len(done)} finished path(s): {exc}", file=sys.stderr)
@@ -403,6 +408,8 @@ def partial_result(
     goal: tuple[int, int],
     done: list[PathSamples],
     acceleration_limit: float,
+    stream_rate: int,
+    transport: str,
 ) -> RunResult:
     """A :class:`RunResult` of the paths that finished before a failure (planning is deterministic,
     so their plans are recomputed)."""
@@ -416,6 +423,8 @@ def partial_result(
     settings: dict[str, object] = {
         "velocity_limit_rad_s": vmax,
         "acceleration_limit_rad_s2": acceleration_limit,
+        "stream_rate_hz": stream_rate,
+        "transport": transport,
         "partial": True,
     }
     return RunResult(
