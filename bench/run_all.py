@@ -126,11 +126,32 @@ def main() -> int:
             "≥ 1M, 0 violations",
         ),
     ]
-    header = ("benchmark", "ours", "anchor / limit", "ratio", "target")
-    widths = [max(len(r[k]) for r in [*rows, header]) for k in range(5)]
-    for row in (header, *rows):
+    # Whether each row meets its target, in the order of the rows (None: the row has no target).
+    checks: list[bool | None] = [
+        grid01["ratio"] <= 0.2,
+        grid1["ours_ms"] <= 2.0,
+        planner["equal_time_1deg_ms"] <= 20.0,
+        planner["armhost_plan_cold_start_ms"] < 1000.0,
+        codec["ours"] >= 200_000,
+        can_s["ours"] >= 5_000,
+        pty_s["ours"] >= 5_000,
+        firmware["direct_rtf"] >= 20.0,
+        None,
+        None,
+        realtime["p99_ms"] < 0.5,
+        realtime["overruns"] == 0,
+        fz["violations"] == 0 and (quick or fz["inputs"] >= 1_000_000),
+    ]
+    table = [
+        (*row, "-" if ok is None else "yes" if ok else "NO") for row, ok in zip(rows, checks, strict=True)
+    ]
+    header = ("benchmark", "ours", "anchor / limit", "ratio", "target", "holds")
+    widths = [max(len(r[k]) for r in [*table, header]) for k in range(6)]
+    for row in (header, *table):
         print("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip())
+    missed = [row[0] for row, ok in zip(rows, checks, strict=True) if ok is False]
     print(f"(all in {time.perf_counter() - began:.0f} s; machine: {planner['machine']})")
+    print("targets not met: " + "; ".join(missed) if missed else "every target met")
     return 0
 
 
