@@ -92,7 +92,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="seconds between status lines; 0 for none (default: 1)",
     )
-    serve.add_argument("--duration", type=float, default=math.inf, metavar="S", help="stop after S seconds")
+    serve.add_argument(
+        "--duration",
+        type=float,
+        default=math.inf,
+        metavar="S",
+        help="stop after S seconds of controller time (with --lockstep: simulated seconds); "
+        "default: until SIGINT or SIGTERM",
+    )
     serve.add_argument(
         "--telemetry-every",
         type=int,
