@@ -23,7 +23,8 @@ from protocol.session import HostClient
 __all__ = ["HOLD_S", "PathSamples", "PathSummary", "StreamError", "move_to", "stream", "summarize"]
 
 # After a path's last setpoint the arm is stopped and the measurement goes on for this long while
-# it holds: every path's energy window is its duration plus HOLD_S (s).
+# it holds: every path's energy window is its duration plus at least HOLD_S (s), rounded up to
+# whole analyzer updates.
 HOLD_S = 0.2
 
 
@@ -136,8 +137,17 @@ def stream(
 
     client.on_message = collect
     try:
-        client.wait_until(lambda: device_tick[0] >= 0, timeout=2.0)
-        start = device_tick[0] + round(lead_s * rate)
+        # The energy window starts and ends on analyzer updates, so that it spans whole readings
+        # and has the same length for paths of the same duration, whatever phase the host comes in
+        # at (a window stretched to the bracketing readings varied by up to two update intervals).
+        client.wait_until(lambda: device_tick[0] >= 0 and len(readings) >= 2, timeout=2.0)
+        period = readings[-1].tick - readings[-2].tick
+        if period <= 0:
+            raise StreamError(
+                f"{method}: analyzer readings out of order (ticks {readings[-2].tick}, {readings[-1].tick})"
+            )
+        earliest = device_tick[0] + round(lead_s * rate)
+        start = readings[-1].tick + -(-(earliest - readings[-1].tick) // period) * period
         samples = trajectory.sample(every)
         zero = (0.0, 0.0, 0.0)
         first = client.submitted
@@ -150,7 +160,7 @@ def stream(
                 zero,
             )
         end = start + round(trajectory.duration_s * rate)
-        window_end = end + round(settle_s * rate)
+        window_end = start + -(-(end + round(settle_s * rate) - start) // period) * period
         total = max(1, window_end - start)
 
         def reached(tick: int) -> Callable[[], bool]:

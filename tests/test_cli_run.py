@@ -21,7 +21,7 @@ from host.errors import StreamError
 from host.grid import Grid
 from host.planning import plan
 from host.powermap import power_map
-from host.streaming import stream, summarize
+from host.streaming import PathSummary, stream, summarize
 from host.trajectory import from_path
 from protocol.can_mapping import MAX_NODE_ID
 from protocol.robot import Robot
@@ -249,3 +249,37 @@ def test_replay_of_a_bad_file(capsys: pytest.CaptureFixture[str], tmp_path: Path
     bad.write_bytes(b"not a recording")
     assert main(["replay", str(bad)]) == 1
     assert capsys.readouterr().err.startswith("error: ")
+
+
+def measure_linear_after(robot: Robot, idle_ticks: int) -> PathSummary:
+    """The linear path streamed to an in-process controller that has run ``idle_ticks`` first."""
+    grid = Grid.for_robot(robot, "1")
+    vmax = robot.limits.velocity_rad_s
+    result = plan(
+        power_map(robot, grid),
+        grid,
+        grid.index_of((0, 0), "start"),
+        grid.index_of((90, 0), "goal"),
+        "linear",
+        velocity_limit_rad_s=vmax,
+    )
+    traj = from_path(np.radians(result.path_deg), velocity_limit=vmax, acceleration_limit=20.0)
+    with run_module.virtual_controller(robot, (0.0, 0.0), "can") as (link, step, clock):
+        for _ in range(idle_ticks):
+            step()
+        client = HostClient(link, clock=clock, idle=step, reply_timeout=0.05, retries=20)
+        client.connect()
+        client.enable()
+        samples = stream(client, traj, method="linear", resistance_ohm=robot.actuator.resistance_ohm)
+    assert samples.start_tick in set(samples.reading_tick.tolist())  # starts on an analyzer update
+    return summarize(samples)
+
+
+def test_energy_window_does_not_depend_on_when_the_host_comes_in(robot: Robot) -> None:
+    # A host comes in at any phase of the analyzer's 50 ms updates; the window it measures over must
+    # be the same whole readings, so that two paths (or two runs) compare like with like. Stretching
+    # the window to the bracketing readings once made it vary by up to 100 ms, and the saving with it.
+    runs = [measure_linear_after(robot, idle) for idle in (0, 13, 27, 41)]
+    assert len({r.window_s for r in runs}) == 1
+    energies = [r.energy_j for r in runs]
+    assert max(energies) - min(energies) < 2e-4 * max(energies)

@@ -123,6 +123,8 @@ def agree(external: dict[str, object], reference: dict[str, object]) -> None:
         # ±(0.05% of reading + 0.1% of the 7.5 W range) over the window, for each of the two runs
         allowed = 2 * (0.0005 * ref["energy_j"] + 0.001 * 7.5 * ref["window_s"])
         assert abs(ours["energy_j"] - ref["energy_j"]) <= allowed, (ours, ref)
+        # the window is whole analyzer updates from an update on, whenever the host came in
+        assert ours["window_s"] == ref["window_s"], (ours, ref)
         assert ours["max_tracking_error_rad"] < 0.03
 
 

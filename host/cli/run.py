@@ -467,7 +467,11 @@ def paths_table(summaries: list[PathSummary], moves: list[int]) -> list[str]:
             f"saving of {summaries[0].method} against linear: {saving:.1f}% of the supply energy, "
             f"{saving_pct(summaries, copper=True):.1f}% of the copper loss"
         )
-        lines.append(f"(each path measured over its own window: its duration plus {HOLD_S:g} s of holding)")
+        windows = ", ".join(f"{s.window_s:.2f} s" for s in summaries)
+        lines.append(
+            f"(each path measured over its own window of whole analyzer updates: its duration plus at "
+            f"least {HOLD_S:g} s of holding; {windows})"
+        )
     return lines
 
 
