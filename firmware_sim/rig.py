@@ -358,9 +358,8 @@ class Pacer:
         self.clock, self.sleep, self.spin, self.slice = clock, sleep, spin, slice_s
         self.start = clock()
         # Lateness in a histogram of 1 µs bins (as cyclictest keeps it): memory stays bounded however
-        # long the controller serves; beyond the last bin only the count and the maximum are kept.
+        # long the controller serves; beyond the last bin only the maximum is kept.
         self.histogram = array("Q", bytes(8 * HISTOGRAM_BINS))
-        self.beyond = 0
         self.ticks = 0
         self.max_late = 0.0
         self.recent: deque[float] = deque(maxlen=1000)  # the last second's lateness, for status lines
@@ -393,10 +392,8 @@ class Pacer:
         if late > self.max_late:
             self.max_late = late
         b = int(late * 1e6)
-        if b < HISTOGRAM_BINS:
+        if b < HISTOGRAM_BINS:  # later than the last bin: counted in ticks, reported as max_late
             self.histogram[b] += 1
-        else:
-            self.beyond += 1
         if late > self.period:
             self.overruns += 1
         return late

@@ -147,7 +147,7 @@ def stream(
                 f"{method}: analyzer readings out of order (ticks {readings[-2].tick}, {readings[-1].tick})"
             )
         earliest = device_tick[0] + round(lead_s * rate)
-        start = readings[-1].tick + -(-(earliest - readings[-1].tick) // period) * period
+        start = readings[-1].tick + _whole(earliest - readings[-1].tick, period)
         samples = trajectory.sample(every)
         zero = (0.0, 0.0, 0.0)
         first = client.submitted
@@ -160,7 +160,7 @@ def stream(
                 zero,
             )
         end = start + round(trajectory.duration_s * rate)
-        window_end = start + -(-(end + round(settle_s * rate) - start) // period) * period
+        window_end = start + _whole(end + round(settle_s * rate) - start, period)
         total = max(1, window_end - start)
 
         def reached(tick: int) -> Callable[[], bool]:
@@ -203,6 +203,11 @@ def stream(
         applied=applied,
         retransmissions=client.retransmissions,
     )
+
+
+def _whole(ticks: int, period: int) -> int:
+    """``ticks`` rounded up to a whole number of ``period``."""
+    return -(-ticks // period) * period
 
 
 def move_to(

@@ -18,7 +18,7 @@ from typing import Any, ClassVar, TypeVar
 
 from protocol.codec import build_codec, wire_kind
 from protocol.errors import UnknownMessageError
-from protocol.fixed import FieldKind, Fixed, Int
+from protocol.fixed import _LIMITS, FieldKind, Fixed, Int
 
 __all__ = [
     "HANDSHAKE_IDS",
@@ -167,8 +167,7 @@ class Layout:
 
     def raw_max(self, name: str) -> int:
         """The largest raw integer the field ``name`` carries on the wire."""
-        code = wire_kind(dict(self.items)[name]).code
-        return int(2 ** (8 * struct.calcsize(code) - code.islower()) - 1)
+        return _LIMITS[wire_kind(dict(self.items)[name]).code][1]
 
 
 M = TypeVar("M", bound="Message")

@@ -248,7 +248,7 @@ def test_pacer_quantiles_match_exact_order_statistics_to_one_microsecond() -> No
     assert stats.ticks == len(wanted) and stats.max == pytest.approx(exact[-1], abs=1e-9)
     assert abs(stats.p50 - statistics.median(exact)) <= 1.01e-6
     assert abs(stats.p99 - exact[int(0.99 * len(exact)) - 1]) <= 1.01e-6
-    assert len(pacer.histogram) * 8 == 800_000  # bounded, however many ticks
+    assert len(pacer.recent) == pacer.recent.maxlen < len(wanted)  # only the last second is kept
 
 
 class ManualClockFor:
