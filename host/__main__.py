@@ -1,7 +1,5 @@
 """``python -m host`` is ``armhost``."""
 
-import sys
+from host.cli import entry
 
-from host.cli import main
-
-sys.exit(main())
+entry()

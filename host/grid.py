@@ -37,6 +37,13 @@ def exact_decimal(value: float | int | str | Fraction, what: str) -> Fraction:
         raise GridError(f"{what}: {text!r} is not a finite number") from None
 
 
+def _count(n: int, separators: bool = True) -> str:
+    """A count for a message (with thousands separators if asked), or ~1e302 when it is huge."""
+    if n >= 10**15:
+        return f"~1e{len(str(n)) - 1}"
+    return f"{n:,}" if separators else str(n)
+
+
 @dataclass(frozen=True, slots=True)
 class Grid:
     """A regular grid over θ1 × θ2 in degrees, with both ranges divisible by the step."""
@@ -72,8 +79,9 @@ class Grid:
         rows, cols = grid.shape
         if rows * cols > MAX_NODES:
             raise GridError(
-                f"step: {float(step):g}° makes a {rows} × {cols} grid of {rows * cols:,} nodes, more than "
-                f"the {MAX_NODES:,} a plan may use (memory); use a coarser step"
+                f"step: {float(step):g}° makes a {_count(rows, False)} × {_count(cols, False)} grid of "
+                f"{_count(rows * cols)} nodes, more than the {MAX_NODES:,} a plan may use (memory); "
+                "use a coarser step"
             )
         return grid
 

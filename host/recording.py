@@ -17,7 +17,10 @@ Bulk series go through ``send_columns``; the blueprint that lays them out is emb
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -26,12 +29,13 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from host.errors import RecordingError
-from host.streaming import HOLD_S, PathSamples
+from host.streaming import HOLD_S, PathSamples, summarize
 
 if TYPE_CHECKING:
-    from host.cli.run import RunResult
+    from host.experiment import Comparison
+    from host.report import Report
 
-__all__ = ["RecordingError", "read_samples", "record"]
+__all__ = ["RecordingError", "read_report", "read_samples", "record"]
 
 JOINTS = ("θ0", "θ1", "θ2")
 _ARRAYS = (
@@ -109,26 +113,46 @@ def blueprint(methods: list[str]) -> rrb.Blueprint:
     )
 
 
-def record(path: str | Path, result: RunResult) -> None:
+def record(path: str | Path, result: Comparison) -> None:
     """Write ``result`` to ``path`` as a Rerun recording with its blueprint embedded; raises
-    :class:`RecordingError` if the file cannot be written."""
+    :class:`RecordingError` if the file cannot be written.
+
+    The recording is written to a temporary file beside ``path`` and renamed to it only when it is
+    complete: whatever stops the writing (an error, Ctrl-C, a full disk), no partial file is left at
+    ``path``, and an existing file there is replaced only by a complete one.
+    """
+    target = Path(path)
     methods = [s.method for s in result.samples]
-    rec = rr.RecordingStream("armsim", recording_id=f"armsim-run-{'-'.join(methods)}")
     try:
-        try:  # rerun's file sink reports I/O failures as RuntimeError
-            rec.save(str(path), default_blueprint=blueprint(methods))
-        except (RuntimeError, OSError) as exc:
-            raise RecordingError(f"cannot write {path}: {exc}") from exc
-        _log_run(rec, result, methods)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".partial", dir=target.parent)
+    except OSError as exc:
+        raise RecordingError(f"cannot write {path}: {exc.strerror or exc}") from exc
+    os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # as open() would create it (mkstemp makes it 0600)
+    try:
+        rec = rr.RecordingStream("armsim", recording_id=f"armsim-run-{'-'.join(methods)}")
         try:
-            rec.flush()
-        except (RuntimeError, OSError) as exc:
-            raise RecordingError(f"cannot write {path}: {exc}") from exc
-    finally:
-        rec.disconnect()
+            try:  # rerun's file sink reports I/O failures as RuntimeError
+                rec.save(tmp, default_blueprint=blueprint(methods))
+            except (RuntimeError, OSError) as exc:
+                raise RecordingError(f"cannot write {path}: {exc}") from exc
+            _log_run(rec, result, methods)
+            try:
+                rec.flush()
+            except (RuntimeError, OSError) as exc:
+                raise RecordingError(f"cannot write {path}: {exc}") from exc
+        finally:
+            rec.disconnect()
+        os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
-def _log_run(rec: rr.RecordingStream, result: RunResult, methods: list[str]) -> None:
+def _log_run(rec: rr.RecordingStream, result: Comparison, methods: list[str]) -> None:
     robot, grid = result.robot, result.grid
     # the map: rows θ1 (as image y), columns θ2 (x)
     w = result.costs
@@ -141,7 +165,7 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, methods: list[str]) -> 
         return np.column_stack([(deg[:, 1] - t2[0]) / grid.step_deg, (deg[:, 0] - t1[0]) / grid.step_deg])
 
     colours = [(255, 80, 80), (80, 200, 255), (255, 220, 60), (160, 255, 120)]
-    for k, (p, s) in enumerate(zip(result.plans, result.samples, strict=True)):
+    for k, (p, s) in enumerate(zip(result.motions, result.samples, strict=True)):
         colour = colours[k % len(colours)]
         rec.log(
             f"map/paths/{s.method}",
@@ -191,8 +215,14 @@ def _log_run(rec: rr.RecordingStream, result: RunResult, methods: list[str]) -> 
         "run",
         rr.AnyValues(
             methods=methods,
-            moves=np.array([p.moves for p in result.plans], dtype=np.float64),
-            grid_cost=np.array([p.cost for p in result.plans], dtype=np.float64),
+            moves=np.array(
+                [np.nan if p.moves is None else p.moves for p in result.motions], dtype=np.float64
+            ),
+            grid_cost=np.array(
+                [np.nan if p.grid_cost is None else p.grid_cost for p in result.motions], dtype=np.float64
+            ),
+            deadline_s=np.array([result.deadline_s], dtype=np.float64),
+            late=result.late or [""],
             settings=[f"{k}={v}" for k, v in sorted(result.settings.items())],
         ),
         static=True,
@@ -294,3 +324,29 @@ def _setting_value(text: str) -> bool | int | float | str:
         except ValueError:
             pass
     return text
+
+
+def read_report(path: str | Path) -> tuple[Report, dict[str, Any]]:
+    """The report of the run recorded in ``path`` (recomputed from its samples, as ``run`` computed
+    it) and the run's settings."""
+    from host.report import Report
+
+    samples, run = read_samples(path)
+    methods = [s.method for s in samples]
+    index = {str(m): k for k, m in enumerate(run["methods"])}
+
+    def value(name: str, method: str) -> float | None:
+        v = float(run[name][index[method]])
+        return None if math.isnan(v) else v
+
+    moves = [value("moves", m) for m in methods]
+    return (
+        Report(
+            [summarize(s) for s in samples],
+            [None if m is None else int(m) for m in moves],
+            [value("grid_cost", m) for m in methods],
+            float(run["deadline_s"][0]),
+            [str(m) for m in run.get("late", []) if m],
+        ),
+        run["settings"],
+    )

@@ -110,16 +110,24 @@ def stream(
     resistance_ohm: float,
     every: int = 10,
     lead_s: float = 0.05,
-    settle_s: float = HOLD_S,
+    window_s: float | None = None,
     timeout_s: float = 60.0,
     progress: Callable[[float], None] | None = None,
 ) -> PathSamples:
     """Stream ``trajectory`` (2 joints: θ1, θ2; θ0 held at 0) to a connected, enabled device.
 
-    ``every``: one setpoint per ``every`` trajectory samples (the device interpolates); the energy
-    window is the trajectory plus ``settle_s`` of holding.
-    Raises :class:`StreamError` if the device faults or falls silent, or the link fails.
+    ``every``: one setpoint per ``every`` trajectory samples (the device interpolates). The energy
+    window starts with the trajectory and lasts ``window_s`` (default: the trajectory plus
+    :data:`HOLD_S` of holding), rounded up to whole analyzer updates; the arm holds at the end of the
+    trajectory for the rest of it. Raises ``ValueError`` for a window shorter than the trajectory,
+    :class:`StreamError` if the device faults or falls silent, or the link fails.
     """
+    if window_s is None:
+        window_s = trajectory.duration_s + HOLD_S
+    elif not window_s >= trajectory.duration_s:
+        raise ValueError(
+            f"window {window_s:g} s is shorter than the trajectory ({trajectory.duration_s:g} s)"
+        )
     info = client.info
     if info is None:
         raise StreamError("not connected")
@@ -160,7 +168,7 @@ def stream(
                 zero,
             )
         end = start + round(trajectory.duration_s * rate)
-        window_end = start + _whole(end + round(settle_s * rate) - start, period)
+        window_end = start + _whole(max(round(window_s * rate), end - start), period)
         total = max(1, window_end - start)
 
         def reached(tick: int) -> Callable[[], bool]:
@@ -219,9 +227,10 @@ def move_to(
     tolerance: float = 1e-3,
     settle_s: float = 0.3,
     timeout_s: float = 30.0,
-) -> None:
+) -> PathSamples | None:
     """Bring the arm (θ1, θ2, radians) to ``target`` from wherever telemetry says it is, and let it
-    settle there: the unmeasured move before a path on a controller that is already running."""
+    settle there: the unmeasured move before a path on a controller that is already running. Returns
+    what the move left behind, or ``None`` if the arm was already there."""
     from host.trajectory import from_path
 
     where: list[Telemetry] = []
@@ -239,8 +248,15 @@ def move_to(
         client.on_message = None
     current = np.array(where[-1].position[1:3])
     if float(np.max(np.abs(current - np.array(target)))) <= tolerance:
-        return
+        return None
     traj = from_path(
         np.array([current, target]), velocity_limit=velocity_limit, acceleration_limit=acceleration_limit
     )
-    stream(client, traj, method="move to start", resistance_ohm=1.0, settle_s=settle_s, timeout_s=timeout_s)
+    return stream(
+        client,
+        traj,
+        method="move to start",
+        resistance_ohm=1.0,
+        window_s=traj.duration_s + settle_s,
+        timeout_s=timeout_s,
+    )

@@ -12,6 +12,7 @@ compares it with the host's model: the simulator itself never imports the host.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,7 +37,10 @@ class SweepResult:
 
 
 def pose_sweep(robot: Robot, step_deg: float = 30.0, *, settle_s: float = 0.2, hold_s: float = 0.3,
-               actuator: Actuator | None = None) -> SweepResult:  # fmt: skip
+               actuator: Actuator | None = None,
+               progress: Callable[[float], None] | None = None) -> SweepResult:  # fmt: skip
+    """Hold every pose of the ``step_deg`` grid and measure its supply power; ``progress`` hears the
+    fraction of poses done after each."""
     grid = Grid.for_robot(robot, str(step_deg))
     t1, t2 = grid.theta1_deg(), grid.theta2_deg()
     measured = np.empty(grid.shape)
@@ -53,6 +57,8 @@ def pose_sweep(robot: Robot, step_deg: float = 30.0, *, settle_s: float = 0.2, h
             rig.run(hold)
             readings = rig.analyzer.readings[first:]
             measured[i, j] = float(np.mean([r.power_w for r in readings]))
+            if progress is not None:
+                progress((i * len(t2) + j + 1) / measured.size)
     model = power_map(robot, grid)
     slope, offset = np.polyfit(model.ravel(), measured.ravel(), 1)
     r = float(np.corrcoef(model.ravel(), measured.ravel())[0, 1])

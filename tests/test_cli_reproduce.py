@@ -15,7 +15,8 @@ from typing import Any
 import pytest
 
 from host.cli import main
-from host.cli.reproduce import FIGURES, render
+from host.figures import FIGURES
+from host.paper import render
 
 MOVE = ["--start", "0,0", "--goal", "90,0"]
 
@@ -100,7 +101,7 @@ def test_bad_figures_directory_is_refused_before_the_experiments(
     def never(*args: object, **kwargs: object) -> None:
         raise AssertionError("the experiments ran")
 
-    monkeypatch.setattr("host.cli.reproduce.inertia_share", never)
+    monkeypatch.setattr("host.paper.inertia_share", never)
     blocker = tmp_path / "file"
     blocker.write_text("")
     assert main(["reproduce", "--figures", str(blocker / "figures")]) == 1
@@ -137,23 +138,24 @@ def test_explanation_follows_the_signs(reproduced: tuple[dict[str, Any], Path]) 
     b = doc["b_energy_saving"]
     free_copper = b["free_duration"]["copper_saving_pct"]
     free_supply = b["free_duration"]["supply_saving_pct"]
-    assert free_copper > 0 > free_supply  # the packaged arm: copper falls, supply energy rises
+    # the packaged arm, both over one window: copper and supply energy fall
+    assert free_copper > 0 and free_supply > 0
     assert (
-        f"its copper loss falls by {free_copper:.1f}%, but its supply energy changes by "
-        f"{-free_supply:+.1f}%, since the board draws for longer." in notes(render(doc))
+        f"its copper loss falls by {free_copper:.1f}%, and its supply energy falls by {free_supply:.1f}%."
+        in notes(render(doc))
     )
 
-    both_fall = copy.deepcopy(doc)
-    both_fall["b_energy_saving"]["free_duration"]["supply_saving_pct"] = 3.0
-    text = notes(render(both_fall))
-    assert "and its supply energy changes by -3.0%, although the board draws for longer." in text
+    supply_rises = copy.deepcopy(doc)
+    supply_rises["b_energy_saving"]["free_duration"]["supply_saving_pct"] = -3.0
+    text = notes(render(supply_rises))
+    assert f"its copper loss falls by {free_copper:.1f}%, but its supply energy rises by 3.0%." in text
 
     same_time = copy.deepcopy(doc)
     free = same_time["b_energy_saving"]["free_duration"]
     free["duration_s"] = free["linear_duration_s"]
     text = notes(render(same_time))
-    assert "The exact optimum takes no longer than the linear path:" in text
-    assert "draws for longer" not in text
+    assert "The exact optimum takes no longer than the linear path; measured with it over one" in text
+    assert "cannot arrive" not in text
 
     reversed_ = copy.deepcopy(doc)
     eq = reversed_["b_energy_saving"]["equal_duration"]

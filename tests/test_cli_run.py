@@ -14,10 +14,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-import host.cli.run as run_module
 from firmware_sim.rig import Rig, RigConfig
 from host.cli import main
 from host.errors import StreamError
+from host.experiment import Comparison, Experiment
 from host.grid import Grid
 from host.planning import plan
 from host.powermap import power_map
@@ -149,9 +149,9 @@ def test_bad_run_arguments(
     """Refused with one line before anything is planned or streamed."""
 
     def never(*args: object, **kwargs: object) -> None:
-        raise AssertionError("run_paths was called")
+        raise AssertionError("a motion was streamed")
 
-    monkeypatch.setattr("host.cli.run.run_paths", never)
+    monkeypatch.setattr(Experiment, "run", never)
     base = ["--start", "0,0", "--goal", "90,0"]
     if "--goal" in argv:
         base = base[:2]
@@ -170,14 +170,14 @@ def test_results_are_printed_before_the_recording_is_written(
     line naming --record, and the table printed before it keeps every figure."""
     directory = tmp_path / "out"
     directory.mkdir()
-    real = run_module.run_paths
+    real = Experiment.run
 
-    def run_then_lose_directory(*args: Any, **kwargs: Any) -> run_module.RunResult:
+    def run_then_lose_directory(*args: Any, **kwargs: Any) -> Comparison:
         result = real(*args, **kwargs)
         directory.rmdir()
         return result
 
-    monkeypatch.setattr("host.cli.run.run_paths", run_then_lose_directory)
+    monkeypatch.setattr(Experiment, "run", run_then_lose_directory)
     assert main(["run", *SHORT, "--record", str(directory / "x.rrd")]) == 1
     out, err = capsys.readouterr()
     assert re.search(r"^linear\s+10\s+\S+s\s+\S+ J", out, re.M), out
@@ -192,17 +192,17 @@ def test_failed_partial_recording_does_not_hide_the_failure(
     failure as the error."""
     directory = tmp_path / "out"
     directory.mkdir()
-    real = run_module.run_paths
+    real = Experiment.run
 
-    def one_path_then_fail(*args: Any, **kwargs: Any) -> run_module.RunResult:
-        real(*args, **kwargs)  # fills `done` with the finished path
+    def one_path_then_fail(*args: Any, **kwargs: Any) -> Comparison:
+        real(*args, **kwargs)  # fills `finished` with the finished path
         directory.rmdir()
         raise StreamError("link lost")
 
-    monkeypatch.setattr("host.cli.run.run_paths", one_path_then_fail)
+    monkeypatch.setattr(Experiment, "run", one_path_then_fail)
     assert main(["run", *SHORT, "--record", str(directory / "x.rrd")]) == 1
     lines = capsys.readouterr().err.splitlines()
-    assert lines[0].startswith("note: could not record the 1 finished path(s): --record: cannot write")
+    assert lines[0].startswith("warning: could not record the 1 finished path(s): --record: cannot write")
     assert lines[1:] == ["error: link lost"]
 
 
@@ -264,13 +264,20 @@ def measure_linear_after(robot: Robot, idle_ticks: int) -> PathSummary:
         velocity_limit_rad_s=vmax,
     )
     traj = from_path(np.radians(result.path_deg), velocity_limit=vmax, acceleration_limit=20.0)
-    with run_module.virtual_controller(robot, (0.0, 0.0), "can") as (link, step, clock):
-        for _ in range(idle_ticks):
-            step()
-        client = HostClient(link, clock=clock, idle=step, reply_timeout=0.05, retries=20)
+    device, link = CanTransport.open(channel="late-host"), CanTransport.open(channel="late-host")
+    try:
+        rig = Rig(robot, device, RigConfig(telemetry_ticks=5))
+        rig.log_digest = False
+        rig.run(idle_ticks)
+        client = HostClient(
+            link, clock=lambda: rig.tick / 1000, idle=rig.step, reply_timeout=0.05, retries=20
+        )
         client.connect()
         client.enable()
         samples = stream(client, traj, method="linear", resistance_ohm=robot.actuator.resistance_ohm)
+    finally:
+        link.close()
+        device.close()
     assert samples.start_tick in set(samples.reading_tick.tolist())  # starts on an analyzer update
     return summarize(samples)
 

@@ -5,11 +5,18 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from fractions import Fraction
 
-from host.cli.common import point_deg, step_deg, writable_path, write_json_file
-from host.errors import CliError, GridError
-from host.grid import MAX_NODES, Grid, exact_decimal
+from host.arguments import (
+    degrees_text,
+    grid_for,
+    point_deg,
+    pose_index,
+    step_deg,
+    writable_path,
+    write_json_file,
+)
+from host.errors import CliError
+from host.grid import MAX_NODES
 from host.planning import METHODS, PlanResult, plan
 from host.powermap import power_map
 from protocol.robot import Robot, load_robot
@@ -58,33 +65,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     parser.set_defaults(func=run)
 
 
-def _index(robot: Robot, grid: Grid, point: tuple[str, str], what: str) -> tuple[int, int]:
-    for name, text, (lo, hi) in (
-        ("θ1", point[0], robot.limits.theta1_deg),
-        ("θ2", point[1], robot.limits.theta2_deg),
-    ):
-        if not exact_decimal(lo, what) <= exact_decimal(text, what) <= exact_decimal(hi, what):
-            raise GridError(f"{what}: {name} = {text}° is outside the joint limits [{lo:g}°, {hi:g}°]")
-    return grid.index_of(point, what)
-
-
-def _grid(robot: Robot, step: str | None, robot_file: str | None) -> Grid:
-    """The robot's grid at ``step`` (``--step``), a :class:`GridError` naming where the step came from."""
-    try:
-        return Grid.for_robot(robot, step)
-    except GridError as exc:
-        where = "--step" if step is not None else f"grid in {robot_file or 'the robot file'}"
-        raise GridError(f"{where}: {str(exc).removeprefix('step: ')}") from None
-
-
 def run(args: argparse.Namespace) -> int:
     began = time.perf_counter()
     if args.output:
         writable_path(args.output, "--output")
     robot = load_robot(args.robot)
-    grid = _grid(robot, args.step, args.robot)
-    start = _index(robot, grid, args.start, "--start")
-    goal = _index(robot, grid, args.goal, "--goal")
+    grid = grid_for(robot, args.step, args.robot)
+    start = pose_index(robot, grid, args.start, "--start")
+    goal = pose_index(robot, grid, args.goal, "--goal")
     costs = power_map(robot, grid)
     result = plan(costs, grid, start, goal, args.method, velocity_limit_rad_s=robot.limits.velocity_rad_s)
     payload = result.to_json()
@@ -109,29 +97,26 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _deg(value: float) -> str:
-    return f"{float(Fraction(value).limit_denominator(10**6)):g}°"
-
-
 def _summary(result: PlanResult, baseline: PlanResult | None, robot: Robot, wall_s: float) -> str:
     deg = result.path_deg
     (s1, s2), (g1, g2) = deg[0], deg[-1]
     p1, p2 = result.peak_deg()
     lines = [
-        f"{result.method} path ({_deg(s1)}, {_deg(s2)}) → ({_deg(g1)}, {_deg(g2)}) "
-        f"on the {result.grid.step_deg:g}° grid of {robot.name}",
+        f"{result.method} path ({degrees_text(s1)}, {degrees_text(s2)}) → "
+        f"({degrees_text(g1)}, {degrees_text(g2)}) on the {result.grid.step_deg:g}° grid of {robot.name}",
         f"  moves            {result.moves}, {result.duration_s:.3f} s at "
         f"{robot.limits.velocity_rad_s:g} rad/s",
         f"  ΣW (all nodes)   {result.cost:.6f} N²·m²",
         f"  E (eq. 11)       {result.intermediate_cost:.6f} N²·m² (intermediate nodes only)",
-        f"  farthest from θ2 = {_deg(s2)}: ({_deg(p1)}, {_deg(p2)})",
+        f"  farthest from θ2 = {degrees_text(s2)}: ({degrees_text(p1)}, {degrees_text(p2)})",
     ]
     if baseline is not None:
         saving = 100.0 * (1.0 - result.cost / baseline.cost) if baseline.cost > 0 else 0.0
-        lines.append(
-            f"  vs linear        ΣW {baseline.cost:.6f} in {baseline.moves} moves: "
-            f"{abs(saving):.1f}% {'less' if saving >= 0 else 'more'}"
-        )
+        if round(saving, 1) == 0:  # equal to the printed precision (e.g. the same path, one ulp apart)
+            change = "the same to 0.1%"
+        else:
+            change = f"{abs(saving):.1f}% {'less' if saving > 0 else 'more'}"
+        lines.append(f"  vs linear        ΣW {baseline.cost:.6f} in {baseline.moves} moves: {change}")
     lines.append(
         f"  search           {result.nodes_expanded} nodes in {result.plan_ms:.2f} ms "
         f"({wall_s * 1e3:.0f} ms with the map)"

@@ -7,9 +7,7 @@ import json
 import shutil
 import subprocess
 
-from host.cli.run import paths_json, paths_table, saving_pct
 from host.errors import HostError
-from host.streaming import summarize
 
 __all__ = ["add_parser", "run"]
 
@@ -30,27 +28,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def run(args: argparse.Namespace) -> int:
-    from host.recording import read_samples  # rerun-sdk: imported only here
+    from host.recording import read_report  # rerun-sdk: imported only here
+    from host.report import paths_table, summary_json
 
-    samples, meta = read_samples(args.file)
-    summaries = [summarize(s) for s in samples]
-    moves = [int(m) for m in meta["moves"]]
-    costs = [float(c) for c in meta["grid_cost"]]
+    report, settings = read_report(args.file)
     if args.json:
-        print(
-            json.dumps(
-                {
-                    "paths": paths_json(summaries, moves, costs),
-                    "saving_pct": saving_pct(summaries),
-                    "copper_saving_pct": saving_pct(summaries, copper=True),
-                    "settings": meta["settings"],
-                    "file": args.file,
-                }
-            )
-        )
+        print(json.dumps({**summary_json(report), "settings": settings, "file": args.file}))
     else:
-        print(f"{args.file}: " + ", ".join(f"{k} {v}" for k, v in meta["settings"].items()))
-        print("\n".join(paths_table(summaries, moves)))
+        print(f"{args.file}: " + ", ".join(f"{k} {v}" for k, v in settings.items()))
+        print("\n".join(paths_table(report)))
     if args.viewer:
         viewer = shutil.which("rerun")
         if viewer is None:

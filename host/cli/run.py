@@ -1,56 +1,44 @@
-"""``armhost run``: plan, generate the trajectory, stream it to a virtual controller, report energy.
+"""``armhost run``: plan the motions, stream them to a controller, report what the analyzer measured.
 
-This module is the one place where the host starts a simulated device for the user: by default an
-in-process controller (firmware_sim's rig) on a python-can ``virtual`` bus, in lockstep — the
-simulation advances while the host waits, so a run is deterministic and faster than real time.
-``--transport serial`` runs the same over the serial framing on a pty pair.
+By default the controller is started in-process (firmware_sim's rig) on a python-can ``virtual``
+bus, in lockstep; ``--serial``/``--can`` stream to one running elsewhere. The work is done by
+:class:`host.experiment.Experiment` on a :mod:`host.devices` controller; this module parses, calls
+and prints.
 """
 
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
-import os
+import logging
 import sys
-import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
-from dataclasses import dataclass
 
-import numpy as np
-
-from host.cli.common import point_deg, step_deg, writable_path
-from host.cli.plan import _grid, _index
+from host.arguments import grid_for, open_external, point_deg, pose_index, step_deg, writable_path
+from host.devices import DEFAULT_NODE, Controller, LinkedController, VirtualController
 from host.errors import CliError, HostError, RecordingError
-from host.grid import Grid
-from host.planning import METHODS, PlanResult, plan
-from host.powermap import power_map
-from host.streaming import HOLD_S, PathSamples, PathSummary, move_to, stream, summarize
-from host.trajectory import MAX_RAMP_S, Trajectory, check_limits, from_path
+from host.experiment import Comparison, Experiment
+from host.planning import METHODS
+from host.report import paths_table, report_of, summary_json
+from host.trajectory import MAX_RAMP_S
 from protocol.can_mapping import MAX_NODE_ID
-from protocol.errors import ProtocolError
-from protocol.messages import FAULT_TEXT, FaultCode
-from protocol.robot import Robot, load_robot
-from protocol.session import DeviceConfig, HostClient
-from protocol.transport.base import Transport
+from protocol.robot import load_robot
 
-__all__ = ["RunResult", "add_parser", "run", "run_paths"]
+__all__ = ["add_parser", "run"]
 
-_channels = itertools.count()
-DEFAULT_NODE = DeviceConfig().node_id  # what a controller answers as unless told otherwise
+log = logging.getLogger("host.cli")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     parser = sub.add_parser(
         "run",
-        help="stream a planned path to the virtual controller and measure its energy",
+        help="stream planned motions to a controller and measure their energy",
         description=(
-            "Plan START → GOAL, turn the path into a trajectory under the velocity limit and "
-            "--acceleration-limit (corners smoothed), stream it over the protocol to a virtual controller "
-            "(fixed-point CTC firmware, motors, arm, power analyzer) and report, per path, the supply "
-            "energy the analyzer measured, the copper loss from telemetered currents, the duration and the "
-            "maximum tracking error; with --compare, the saving against the other paths."
+            "Plan START → GOAL with each method, stream every motion over the protocol to a controller "
+            "(by default a virtual one: fixed-point CTC firmware, motors, arm, power analyzer) and report, "
+            "per motion, the supply energy the analyzer measured, the copper loss from telemetered currents, "
+            "the duration and the maximum tracking error; with --compare, the saving of the first against "
+            "linear. Every motion compared is measured over the same window: from its start, the deadline "
+            "plus settling (a motion that arrives early holds at the goal, and that holding counts)."
         ),
     )
     parser.add_argument("--start", type=point_deg, required=True, metavar="θ1,θ2", help="start pose, degrees")
@@ -62,7 +50,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         action="append",
         default=[],
         metavar="METHOD",
-        help="also run METHOD's path and compare (repeatable), e.g. --compare linear",
+        help="also run METHOD's motion and compare (repeatable), e.g. --compare linear",
     )
     parser.add_argument("--step", type=step_deg, default=None, metavar="DEG", help="grid step (default: 1)")
     parser.add_argument("--robot", metavar="FILE", default=None, help="robot description TOML")
@@ -75,11 +63,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         f"over {MAX_RAMP_S:g} s, the longest ramp up to speed allowed",
     )
     parser.add_argument(
+        "--deadline",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="be at the goal by this time from the start; every motion is measured over the deadline plus "
+        "settling (default: the duration of the straight path at the velocity limit, the paper's baseline)",
+    )
+    parser.add_argument(
         "--stream-rate",
         type=int,
         default=100,
         metavar="HZ",
-        help="setpoints per second; the firmware interpolates (default: 100)",
+        help="setpoints per second; the firmware interpolates between them (default: 100)",
     )
     parser.add_argument(
         "--transport",
@@ -129,382 +125,128 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     parser.set_defaults(func=run)
 
 
-@dataclass
-class RunResult:
-    robot: Robot
-    grid: Grid
-    costs: np.ndarray
-    plans: list[PlanResult]
-    trajectories: list[Trajectory]
-    samples: list[PathSamples]
-    summaries: list[PathSummary]
-    wall_s: float
-    simulated_s: float
-    settings: dict[str, object]
-
-
-@contextmanager
-def virtual_controller(
-    robot: Robot, start_deg: tuple[float, float], transport: str
-) -> Iterator[tuple[Transport, Callable[[], None], Callable[[], float]]]:
-    """An in-process controller at rest at ``start_deg``: yields (host link, one-tick step, sim clock)."""
-    from firmware_sim.rig import Rig, RigConfig  # the simulator: imported only where it is started
-    from protocol.transport import CanTransport, SerialTransport
-    from protocol.transport.pty import PtyPort
-
-    config = RigConfig(initial_deg=(0.0, start_deg[0], start_deg[1]), telemetry_ticks=5)
-    if transport == "can":
-        channel = f"armhost-{os.getpid()}-{next(_channels)}"
-        device_link: Transport = CanTransport.open(channel=channel)
-        host_link: Transport = CanTransport.open(channel=channel)
-    else:
-        pty = PtyPort()
-        device_link = SerialTransport(pty)
-        host_link = SerialTransport.open(url=pty.slave_path)
-    try:
-        rig = Rig(robot, device_link, config)
-        rig.log_digest = False
-        yield host_link, rig.step, lambda: rig.tick / config.rate_hz
-    finally:
-        host_link.close()
-        device_link.close()
-
-
-def open_external(
-    serial_port: str | None,
-    can_spec: str | None,
-    bitrate: int,
-    log: str | None = None,
-    node_id: int = DEFAULT_NODE,
-) -> Transport:
-    """The host's link to the controller with ``node_id`` running elsewhere (a process, a board)."""
-    from protocol.transport import CanTransport, SerialTransport
-
-    if not 0 <= node_id <= MAX_NODE_ID:
-        raise CliError(f"--node: must be 0..{MAX_NODE_ID}, got {node_id}")
-    if serial_port is not None:
-        return SerialTransport.open(url=serial_port, node_id=node_id)
-    assert can_spec is not None
-    interface, _, channel = can_spec.partition(":")
-    if not interface or not channel:
-        raise CliError(f"--can: expected INTERFACE:CHANNEL such as slcan:/dev/pts/3, got {can_spec!r}")
-    import can
-
-    listener = None
-    if log:
-        target = writable_path(log, "--log")
-        try:
-            listener = can.Logger(target)
-        except ValueError as exc:  # python-can: a file type it cannot write
-            raise CliError(f"--log: {exc}") from None
-    try:
-        return CanTransport.open(
-            interface=interface, channel=channel, bitrate=bitrate, node_id=node_id, listener=listener
-        )
-    except BaseException:
-        if listener is not None:
-            listener.stop()
-        raise
-
-
-def run_paths(
-    robot: Robot,
-    grid: Grid,
-    start: tuple[int, int],
-    goal: tuple[int, int],
-    methods: list[str],
-    *,
-    acceleration_limit: float,
-    stream_rate: int,
-    transport: str = "can",
-    external: Transport | None = None,
-    progress: Callable[[str, float], None] | None = None,
-    done: list[PathSamples] | None = None,
-) -> RunResult:
-    """Plan, generate and stream each method's path; the summaries and everything recorded.
-
-    With ``external`` (a link to a running controller) every path is streamed to it, in real time,
-    after an unmeasured move to the path's start; otherwise each path gets a fresh in-process
-    controller at rest at its start, in lockstep. ``done`` collects the samples of finished paths
-    as they finish, so that a failure later still leaves them to be recorded.
-    """
-    began = time.perf_counter()
-    costs = power_map(robot, grid)
-    vmax = robot.limits.velocity_rad_s
-    plans, trajectories = [], []
-    samples: list[PathSamples] = done if done is not None else []
-    simulated = 0.0
-    client = None
-    if external is not None:
-        client = HostClient(external)
-        info = client.connect()
-        if info.faults:
-            names = [FAULT_TEXT[c] for c in FaultCode if c and info.faults & (1 << c)]
-            client.clear_fault()
-            print(f"note: the controller had latched: {'; '.join(names)} (cleared)", file=sys.stderr)
-        client.enable()
-    try:
-        for method in methods:
-            result = plan(costs, grid, start, goal, method, velocity_limit_rad_s=vmax)
-            traj = from_path(
-                np.radians(result.path_deg), velocity_limit=vmax, acceleration_limit=acceleration_limit
-            )
-            every = max(1, round(traj.rate_hz / stream_rate))
-            report = (lambda f, m=method: progress(m, f)) if progress else None
-            resistance = robot.actuator.resistance_ohm
-            if client is not None:
-                t0 = time.perf_counter()
-                target = (float(traj.q[0, 0]), float(traj.q[0, 1]))
-                move_to(client, target, velocity_limit=vmax, acceleration_limit=acceleration_limit)
-                samples.append(
-                    stream(
-                        client,
-                        traj,
-                        method=method,
-                        resistance_ohm=resistance,
-                        every=every,
-                        lead_s=0.25,  # the telemetered tick is stale by the link's latency
-                        progress=report,
-                    )
-                )
-                simulated += time.perf_counter() - t0
-            else:
-                start_deg = (float(result.path_deg[0, 0]), float(result.path_deg[0, 1]))
-                with virtual_controller(robot, start_deg, transport) as (link, step, clock):
-                    lockstep = HostClient(
-                        link, clock=clock, idle=step, reply_timeout=0.05, retries=20, device_timeout=2.0
-                    )
-                    lockstep.connect()
-                    lockstep.enable()
-                    samples.append(
-                        stream(
-                            lockstep,
-                            traj,
-                            method=method,
-                            resistance_ohm=resistance,
-                            every=every,
-                            progress=report,
-                        )
-                    )
-                    simulated += clock()
-            plans.append(result)
-            trajectories.append(traj)
-    finally:
-        if client is not None:
-            hand_back(client)
-    summaries = [summarize(s) for s in samples]
-    settings: dict[str, object] = {
-        "velocity_limit_rad_s": vmax,
-        "acceleration_limit_rad_s2": acceleration_limit,
-        "stream_rate_hz": stream_rate,
-        "transport": transport,
-    }
-    wall = time.perf_counter() - began
-    return RunResult(robot, grid, costs, plans, trajectories, samples, summaries, wall, simulated, settings)
-
-
-def hand_back(client: HostClient) -> None:
-    """Leave an external controller disabled (its brakes hold the arm), whether the run finished,
-    failed or was interrupted: a host that goes quiet after this is not a lost host, and the next
-    one finds no fault latched. Best effort: a link already gone gets a note, not a second error."""
-    try:
-        client.disable()
-    except (ProtocolError, OSError) as exc:
-        print(f"note: could not disable the controller: {exc}", file=sys.stderr)
-
-
 def run(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
-    grid = _grid(robot, args.step, args.robot)
-    start = _index(robot, grid, args.start, "--start")
-    goal = _index(robot, grid, args.goal, "--goal")
-    check_limits(robot.limits.velocity_rad_s, args.acceleration_limit, what="--acceleration-limit")
-    if not 1 <= args.stream_rate <= 1000:
-        raise CliError("--stream-rate: must be 1..1000 Hz")
+    grid = grid_for(robot, args.step, args.robot)
+    start = pose_index(robot, grid, args.start, "--start")
+    goal = pose_index(robot, grid, args.goal, "--goal")
     if args.log and not args.can:
         raise CliError("--log: bus logging needs a CAN link (--can INTERFACE:CHANNEL)")
     if args.node is not None and not (args.serial or args.can):
         raise CliError("--node: selects an external controller; needs --serial or --can")
     if args.record:  # before anything is streamed: a bad path must not cost the run
         writable_path(args.record, "--record", RecordingError)
-    methods = [args.method] + [m for m in args.compare if m != args.method]
+    try:
+        experiment = Experiment(
+            robot,
+            grid,
+            start,
+            goal,
+            [args.method, *args.compare],
+            acceleration_limit=args.acceleration_limit,
+            stream_rate=args.stream_rate,
+            deadline_s=args.deadline,
+        )
+    except HostError as exc:
+        raise CliError(_option_of(str(exc))) from exc
     tty = sys.stderr.isatty() and not args.json
 
     def progress(method: str, fraction: float) -> None:
         bar = "#" * round(fraction * 30)
         print(f"\rstreaming {method:<10} [{bar:<30}] {fraction:4.0%}", end="", file=sys.stderr, flush=True)
 
-    external = (
-        open_external(
-            args.serial, args.can, args.bitrate, args.log, DEFAULT_NODE if args.node is None else args.node
-        )
-        if args.serial or args.can
-        else None
-    )
-    # what the run went over, as it is recorded: the in-process link, or the external port
-    link = f"serial {args.serial}" if args.serial else f"can {args.can}" if args.can else args.transport
-    done: list[PathSamples] = []
+    controller = _controller(args, robot)
     try:
-        result = run_paths(
-            robot,
-            grid,
-            start,
-            goal,
-            methods,
-            acceleration_limit=args.acceleration_limit,
-            stream_rate=args.stream_rate,
-            transport=link,
-            external=external,
-            progress=progress if tty else None,
-            done=done,
-        )
-    except Exception:
+        comparison = experiment.run(controller, progress if tty else None)
+    except BaseException:  # failed or interrupted: keep what was measured before
         if tty:
             print(file=sys.stderr)
-        if args.record and done:  # keep what was measured before the failure
-            try:
-                write_recording(
-                    args.record,
-                    partial_result(
-                        robot, grid, start, goal, done, args.acceleration_limit, args.stream_rate, link
-                    ),
-                )
-            except (HostError, OSError) as exc:  # report it, and still raise the failure that stopped us
-                print(f"note: could not record the {len(done)} finished path(s): {exc}", file=sys.stderr)
-            else:
-                print(f"note: recorded the {len(done)} finished path(s) to {args.record}", file=sys.stderr)
+        if args.record and experiment.finished:
+            _record_partial(args.record, experiment.result())
         raise
     finally:
-        if external is not None:
-            external.close()
+        controller.close()
     if tty:
         print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
     # the results first: if the recording cannot be written after all, nothing measured is lost
     if args.json:
-        print(json.dumps(to_json(result, args)), flush=True)
+        print(json.dumps(to_json(comparison, args)), flush=True)
     else:
-        print(render(result, args), flush=True)
+        print(render(comparison, args), flush=True)
     if args.record:
-        write_recording(args.record, result)
+        write_recording(args.record, comparison)
         if not args.json:
             print(f"recording: {args.record}")
     return 0
 
 
-def write_recording(path: str, result: RunResult) -> None:
+def _option_of(message: str) -> str:
+    """A library message about a setting, naming the option that sets it."""
+    for setting, option in (
+        ("stream rate", "--stream-rate"),
+        ("deadline", "--deadline"),
+        ("acceleration limit", "--acceleration-limit"),
+    ):
+        if message.startswith(setting + ":"):
+            return option + message[len(setting) :]
+    return message
+
+
+def _controller(args: argparse.Namespace, robot: object) -> Controller:
+    if not (args.serial or args.can):
+        return VirtualController(robot, args.transport)  # type: ignore[arg-type]
+    node = DEFAULT_NODE if args.node is None else args.node
+    transport = open_external(args.serial, args.can, args.bitrate, args.log, node)
+    link = f"serial {args.serial}" if args.serial else f"can {args.can}"
+    return LinkedController(transport, link)
+
+
+def write_recording(path: str, comparison: Comparison) -> None:
     """:func:`host.recording.record`, its :class:`RecordingError` naming ``--record``."""
     from host.recording import record  # rerun-sdk: imported only when recording
 
     try:
-        record(path, result)
+        record(path, comparison)
     except RecordingError as exc:
         raise RecordingError(f"--record: {exc}") from exc
 
 
-def partial_result(
-    robot: Robot,
-    grid: Grid,
-    start: tuple[int, int],
-    goal: tuple[int, int],
-    done: list[PathSamples],
-    acceleration_limit: float,
-    stream_rate: int,
-    transport: str,
-) -> RunResult:
-    """A :class:`RunResult` of the paths that finished before a failure (planning is deterministic,
-    so their plans are recomputed)."""
-    costs = power_map(robot, grid)
-    vmax = robot.limits.velocity_rad_s
-    plans = [plan(costs, grid, start, goal, s.method, velocity_limit_rad_s=vmax) for s in done]
-    trajectories = [
-        from_path(np.radians(p.path_deg), velocity_limit=vmax, acceleration_limit=acceleration_limit)
-        for p in plans
-    ]
-    settings: dict[str, object] = {
-        "velocity_limit_rad_s": vmax,
-        "acceleration_limit_rad_s2": acceleration_limit,
-        "stream_rate_hz": stream_rate,
-        "transport": transport,
-        "partial": True,
-    }
-    return RunResult(
-        robot, grid, costs, plans, trajectories, list(done), [summarize(s) for s in done], 0.0, 0.0, settings
-    )
+def _record_partial(path: str, comparison: Comparison) -> None:
+    count = len(comparison.samples)
+    try:
+        write_recording(path, comparison)
+    except (HostError, OSError) as exc:  # report it, and still raise the failure that stopped us
+        log.warning("could not record the %d finished path(s): %s", count, exc)
+    else:
+        log.warning("recorded the %d finished path(s) to %s", count, path)
 
 
-def saving_pct(summaries: list[PathSummary], baseline: str = "linear", copper: bool = False) -> float | None:
-    """Saving of the first path against ``baseline`` (percent) in supply energy, or in copper loss."""
-    by = {s.method: s for s in summaries}
-    main = summaries[0].method
-    if baseline not in by or main == baseline:
-        return None
-    if copper:
-        return 100.0 * (1.0 - by[main].copper_loss_j / by[baseline].copper_loss_j)
-    return 100.0 * (1.0 - by[main].energy_j / by[baseline].energy_j)
-
-
-def paths_json(
-    summaries: list[PathSummary], moves: list[int], grid_costs: list[float]
-) -> list[dict[str, object]]:
-    return [
-        {**s.to_json(), "moves": m, "grid_cost": c}
-        for s, m, c in zip(summaries, moves, grid_costs, strict=True)
-    ]
-
-
-def paths_table(summaries: list[PathSummary], moves: list[int]) -> list[str]:
-    lines = [
-        f"{'path':<11}{'moves':>6}{'duration':>10}{'supply energy':>15}{'copper loss':>13}{'max error':>11}"
-    ]
-    for s, m in zip(summaries, moves, strict=True):
-        lines.append(
-            f"{s.method:<11}{m:>6}{s.duration_s:>9.3f}s{s.energy_j:>13.4f} J{s.copper_loss_j:>11.4f} J"
-            f"{np.degrees(s.max_tracking_error_rad):>10.3f}°"
-        )
-    saving = saving_pct(summaries)
-    if saving is not None:
-        lines.append(
-            f"saving of {summaries[0].method} against linear: {saving:.1f}% of the supply energy, "
-            f"{saving_pct(summaries, copper=True):.1f}% of the copper loss"
-        )
-        windows = ", ".join(f"{s.window_s:.2f} s" for s in summaries)
-        lines.append(
-            f"(each path measured over its own window of whole analyzer updates: its duration plus at "
-            f"least {HOLD_S:g} s of holding; {windows})"
-        )
-    return lines
-
-
-def to_json(result: RunResult, args: argparse.Namespace) -> dict[str, object]:
+def to_json(comparison: Comparison, args: argparse.Namespace) -> dict[str, object]:
     return {
-        "start_deg": [float(v) for v in result.plans[0].path_deg[0]],
-        "goal_deg": [float(v) for v in result.plans[0].path_deg[-1]],
-        **result.settings,
-        "paths": paths_json(
-            result.summaries, [p.moves for p in result.plans], [p.cost for p in result.plans]
-        ),
-        "saving_pct": saving_pct(result.summaries),
-        "copper_saving_pct": saving_pct(result.summaries, copper=True),
-        "wall_s": result.wall_s,
-        "simulated_s": result.simulated_s,
-        "real_time_factor": result.simulated_s / result.wall_s if result.wall_s > 0 else None,
+        "start_deg": list(comparison.start_deg),
+        "goal_deg": list(comparison.goal_deg),
+        **comparison.settings,
+        **summary_json(report_of(comparison)),
+        "wall_s": comparison.wall_s,
+        "device_s": comparison.device_s,
+        "real_time_factor": comparison.device_s / comparison.wall_s if comparison.wall_s > 0 else None,
         "record": args.record,
     }
 
 
-def render(result: RunResult, args: argparse.Namespace) -> str:
-    p0 = result.plans[0].path_deg
+def render(comparison: Comparison, args: argparse.Namespace) -> str:
+    (s1, s2), (g1, g2) = comparison.start_deg, comparison.goal_deg
     if args.serial or args.can:
         link = f"serial {args.serial}" if args.serial else f"CAN {args.can}"
-        link += " (external controller, real time)"
+        link += " (external controller)"
     else:
         link = "CAN (virtual bus)" if args.transport == "can" else "serial (pty)"
     lines = [
-        f"({p0[0, 0]:g}°, {p0[0, 1]:g}°) → ({p0[-1, 0]:g}°, {p0[-1, 1]:g}°), velocity ≤ "
-        f"{result.robot.limits.velocity_rad_s:g} rad/s, acceleration ≤ {args.acceleration_limit:g} rad/s², "
-        f"{args.stream_rate} setpoints/s over {link}",
-        *paths_table(result.summaries, [p.moves for p in result.plans]),
-        f"{result.simulated_s:.2f} s simulated in {result.wall_s:.2f} s "
-        f"({result.simulated_s / result.wall_s:.0f}× real time)",
+        f"({s1:g}°, {s2:g}°) → ({g1:g}°, {g2:g}°), velocity ≤ "
+        f"{comparison.robot.limits.velocity_rad_s:g} rad/s, acceleration ≤ "
+        f"{args.acceleration_limit:g} rad/s², {args.stream_rate} setpoints/s over {link}",
+        *paths_table(report_of(comparison)),
+        f"{comparison.device_s:.2f} s of controller time in {comparison.wall_s:.2f} s "
+        f"({comparison.device_s / comparison.wall_s:.0f}× real time)",
     ]
     return "\n".join(lines)

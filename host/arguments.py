@@ -1,0 +1,202 @@
+"""Argument types and checks shared by the ``armhost`` subcommands (each subcommand module in
+``host/cli/`` stands alone and imports this, never another subcommand)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import tempfile
+from collections.abc import Sequence
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+from host.errors import CliError, GridError, HostError
+from host.grid import Grid, exact_decimal
+from protocol.can_mapping import MAX_NODE_ID
+from protocol.robot import Robot
+from protocol.transport.base import Transport
+
+__all__ = [
+    "degrees_text",
+    "grid_for",
+    "join_negative_values",
+    "open_external",
+    "point_deg",
+    "pose_index",
+    "short_number",
+    "step_deg",
+    "writable_path",
+    "write_json_file",
+]
+
+# Options whose value may start with a minus sign ("--start -10,0"): argparse would take the value for
+# an option, so the value is joined to its option ("--start=-10,0") before parsing.
+_NEGATIVE = re.compile(r"^-[\d.]")
+
+
+def join_negative_values(argv: Sequence[str], options: Sequence[str]) -> list[str]:
+    """``argv`` with every value of ``options`` that starts with "-" and a digit joined to its option
+    by "=", so that ``--start -10,0`` parses as the angle it is."""
+    out: list[str] = []
+    tokens = list(argv)
+    k = 0
+    while k < len(tokens):
+        token = tokens[k]
+        if token in options and k + 1 < len(tokens) and _NEGATIVE.match(tokens[k + 1]):
+            out.append(f"{token}={tokens[k + 1]}")
+            k += 2
+            continue
+        if token == "--":
+            out.extend(tokens[k:])
+            break
+        out.append(token)
+        k += 1
+    return out
+
+
+def short_number(text: str) -> str:
+    """A number the user typed, shortened for a message (``1e-300`` stays short; a 1,534-digit
+    decimal expansion does not appear)."""
+    return text if len(text) <= 24 else f"{float(text):.6g}"
+
+
+def point_deg(text: str) -> tuple[str, str]:
+    """argparse type for ``θ1,θ2`` in degrees; kept as decimal text so grid checks are exact."""
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != 2 or not all(parts):
+        raise argparse.ArgumentTypeError(f"expected two angles 'θ1,θ2' in degrees, got {text!r}")
+    for part in parts:
+        try:
+            value = float(part)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{part!r} is not a number (in {text!r})") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{part!r} is not a finite angle")
+    return parts[0], parts[1]
+
+
+def step_deg(text: str) -> str:
+    """argparse type for a positive grid step in degrees, kept as decimal text."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number of degrees, got {text!r}")
+    return text.strip()
+
+
+def write_json_file(path: str | Path, obj: Any) -> None:
+    """Write ``obj`` as JSON atomically: a reader never sees a half-written file."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or Path("."))
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)  # as open() would create it (mkstemp makes it 0600)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(obj, fh, indent=1)
+            fh.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def writable_path(
+    path: str, option: str, error: type[HostError] = CliError, *, directory: bool = False
+) -> Path:
+    """``path`` as a :class:`~pathlib.Path` if a file can be written there (with ``directory``: if
+    the directory exists or can be created and is writable); otherwise raises ``error`` naming
+    ``option``. Called before the work, so that a bad output path costs nothing and loses nothing."""
+    target = Path(path)
+    if directory:
+        if target.exists() and not target.is_dir():
+            raise error(f"{option}: {path} is not a directory")
+        where = target
+        while not where.exists():  # the nearest existing ancestor is where mkdir starts
+            where = where.parent
+    else:
+        if target.is_dir():
+            raise error(f"{option}: {path} is a directory")
+        where = target.parent
+        if not where.exists():
+            raise error(f"{option}: the directory {where} does not exist")
+    if not where.is_dir():
+        raise error(f"{option}: {where} is not a directory")
+    if not os.access(where, os.W_OK | os.X_OK):
+        raise error(f"{option}: cannot write in {where}")
+    if not directory and target.exists() and not os.access(target, os.W_OK):
+        raise error(f"{option}: {path} is not writable")
+    return target
+
+
+def pose_index(robot: Robot, grid: Grid, point: tuple[str, str], what: str) -> tuple[int, int]:
+    """The grid index of ``point`` (decimal degrees as typed); :class:`GridError` naming ``what`` if
+    it is outside the joint limits or off the grid."""
+    for name, text, (lo, hi) in (
+        ("θ1", point[0], robot.limits.theta1_deg),
+        ("θ2", point[1], robot.limits.theta2_deg),
+    ):
+        if not exact_decimal(lo, what) <= exact_decimal(text, what) <= exact_decimal(hi, what):
+            raise GridError(
+                f"{what}: {name} = {short_number(text)}° is outside the joint limits [{lo:g}°, {hi:g}°]"
+            )
+    return grid.index_of(point, what)
+
+
+def grid_for(robot: Robot, step: str | None, robot_file: str | None) -> Grid:
+    """The robot's grid at ``step`` (``--step``), a :class:`GridError` naming where the step came from."""
+    try:
+        return Grid.for_robot(robot, step)
+    except GridError as exc:
+        where = "--step" if step is not None else f"grid in {robot_file or 'the robot file'}"
+        raise GridError(f"{where}: {str(exc).removeprefix('step: ')}") from None
+
+
+def degrees_text(value: float) -> str:
+    """An angle for people: the shortest decimal that is the value (89.99999999999999 → 90°)."""
+    return f"{float(Fraction(value).limit_denominator(10**6)):g}°"
+
+
+def open_external(
+    serial_port: str | None,
+    can_spec: str | None,
+    bitrate: int,
+    log: str | None,
+    node_id: int,
+) -> Transport:
+    """The host's link to the controller with ``node_id`` running elsewhere (a process, a board):
+    ``--serial PORT`` or ``--can INTERFACE:CHANNEL``, with ``--log FILE`` for a CAN bus log."""
+    from protocol.transport import CanTransport, SerialTransport
+
+    if not 0 <= node_id <= MAX_NODE_ID:
+        raise CliError(f"--node: must be 0..{MAX_NODE_ID}, got {node_id}")
+    if serial_port is not None:
+        return SerialTransport.open(url=serial_port, node_id=node_id)
+    if can_spec is None:
+        raise CliError("an external controller needs --serial PORT or --can INTERFACE:CHANNEL")
+    interface, _, channel = can_spec.partition(":")
+    if not interface or not channel:
+        raise CliError(f"--can: expected INTERFACE:CHANNEL such as slcan:/dev/pts/3, got {can_spec!r}")
+    import can
+
+    listener = None
+    if log:
+        target = writable_path(log, "--log")
+        try:
+            listener = can.Logger(target)
+        except ValueError as exc:  # python-can: a file type it cannot write
+            raise CliError(f"--log: {exc}") from None
+    try:
+        return CanTransport.open(
+            interface=interface, channel=channel, bitrate=bitrate, node_id=node_id, listener=listener
+        )
+    except BaseException:
+        if listener is not None:
+            listener.stop()
+        raise

@@ -1,0 +1,230 @@
+"""The controllers a comparison streams its motions to.
+
+- :class:`VirtualController` — a controller started in-process (firmware_sim's rig) on a python-can
+  ``virtual`` bus or on a pty with the serial framing, in lockstep: the simulation advances while the
+  host waits, so a run is deterministic and faster than real time. Each motion gets a fresh controller
+  at rest at the motion's start.
+- :class:`LinkedController` — a controller running elsewhere (a process, a board) on a link the caller
+  opened (:func:`open_link`); motions are streamed in the device's time, each after an unmeasured move
+  to its start, and the controller is handed back disabled whatever ends the run.
+
+This is the one place where the host starts a simulated device for the user; the simulator is
+imported only when a :class:`VirtualController` streams.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import os
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from types import TracebackType
+
+from host.errors import StreamError
+from host.streaming import PathSamples, move_to, stream
+from host.trajectory import Trajectory
+from protocol.errors import ProtocolError
+from protocol.messages import FAULT_TEXT, FaultCode
+from protocol.robot import Robot
+from protocol.session import DeviceConfig, HostClient
+from protocol.transport.base import Transport
+
+__all__ = ["DEFAULT_NODE", "Controller", "LinkedController", "VirtualController"]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_NODE = DeviceConfig().node_id  # what a controller answers as unless told otherwise
+_channels = itertools.count()
+
+Progress = Callable[[float], None]
+
+
+class Controller(ABC):
+    """Where motions are streamed and measured. ``link`` says what the run went over (it is
+    recorded); ``realtime`` whether the device runs in its own time (an external controller) or in
+    lockstep with the host; ``device_s`` the device time the streams took so far (s)."""
+
+    link: str
+    realtime: bool
+
+    def __init__(self) -> None:
+        self.device_s = 0.0
+
+    @abstractmethod
+    def run_path(
+        self,
+        trajectory: Trajectory,
+        *,
+        method: str,
+        every: int,
+        window_s: float,
+        resistance_ohm: float,
+        progress: Progress | None = None,
+    ) -> PathSamples:
+        """Stream ``trajectory`` (one setpoint per ``every`` samples), measure it over ``window_s``
+        from its start, and return everything it left behind. Raises :class:`StreamError`."""
+
+    def close(self) -> None:  # noqa: B027 - a controller with nothing to release keeps this
+        """Release the controller (idempotent)."""
+
+    def __enter__(self) -> Controller:
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+class VirtualController(Controller):
+    """A fresh in-process controller for every motion, at rest at the motion's start, in lockstep.
+
+    ``transport`` is ``"can"`` (a python-can ``virtual`` bus of its own) or ``"serial"`` (the serial
+    framing over a pty pair).
+    """
+
+    realtime = False
+
+    def __init__(self, robot: Robot, transport: str = "can", *, telemetry_ticks: int = 5) -> None:
+        super().__init__()
+        if transport not in ("can", "serial"):
+            raise ValueError(f"transport must be 'can' or 'serial', got {transport!r}")
+        self.robot = robot
+        self.link = transport
+        self.telemetry_ticks = telemetry_ticks
+
+    def run_path(
+        self,
+        trajectory: Trajectory,
+        *,
+        method: str,
+        every: int,
+        window_s: float,
+        resistance_ohm: float,
+        progress: Progress | None = None,
+    ) -> PathSamples:
+        import math
+
+        from firmware_sim.rig import Rig, RigConfig  # the simulator: imported only where it is started
+        from protocol.transport import CanTransport, SerialTransport
+
+        start = (0.0, math.degrees(float(trajectory.q[0, 0])), math.degrees(float(trajectory.q[0, 1])))
+        config = RigConfig(initial_deg=start, telemetry_ticks=self.telemetry_ticks)
+        if self.link == "can":
+            channel = f"armhost-{os.getpid()}-{next(_channels)}"
+            device_link: Transport = CanTransport.open(channel=channel)
+            host_link: Transport = CanTransport.open(channel=channel)
+        else:
+            from protocol.transport.pty import PtyPort  # POSIX only: imported where it is used
+
+            pty = PtyPort()
+            device_link = SerialTransport(pty)
+            host_link = SerialTransport.open(url=pty.slave_path)
+        try:
+            rig = Rig(self.robot, device_link, config)
+            rig.log_digest = False
+
+            def clock() -> float:
+                return rig.tick / config.rate_hz
+
+            client = HostClient(
+                host_link, clock=clock, idle=rig.step, reply_timeout=0.05, retries=20, device_timeout=2.0
+            )
+            client.connect()
+            client.enable()
+            samples = stream(
+                client,
+                trajectory,
+                method=method,
+                resistance_ohm=resistance_ohm,
+                every=every,
+                window_s=window_s,
+                progress=progress,
+            )
+            self.device_s += clock()
+            return samples
+        finally:
+            host_link.close()
+            device_link.close()
+
+
+class LinkedController(Controller):
+    """A controller reached over ``transport``, in its own time. Connects on creation (clearing and
+    logging faults an earlier host left latched) and enables the drive; :meth:`close` hands it back
+    disabled — done, failed or interrupted — and closes the link."""
+
+    realtime = True
+
+    def __init__(self, transport: Transport, link: str, *, lead_s: float = 0.25) -> None:
+        super().__init__()
+        self.transport = transport
+        self.link = link
+        self.lead_s = lead_s  # the telemetered tick is stale by the link's latency
+        self.client: HostClient | None = None
+        self._closed = False
+        try:
+            client = HostClient(transport)
+            info = client.connect()
+            if info.faults:
+                names = [FAULT_TEXT[c] for c in FaultCode if c and info.faults & (1 << c)]
+                client.clear_fault()
+                log.warning("the controller had latched: %s (cleared)", "; ".join(names))
+            client.enable()
+            self.client = client
+        except BaseException:
+            self.close()
+            raise
+
+    def run_path(
+        self,
+        trajectory: Trajectory,
+        *,
+        method: str,
+        every: int,
+        window_s: float,
+        resistance_ohm: float,
+        progress: Progress | None = None,
+    ) -> PathSamples:
+        client = self.client
+        if client is None:
+            raise StreamError("the controller link is closed")
+        vmax, amax = trajectory.velocity_limit, trajectory.acceleration_limit
+        target = (float(trajectory.q[0, 0]), float(trajectory.q[0, 1]))
+        moved = move_to(client, target, velocity_limit=vmax, acceleration_limit=amax)
+        samples = stream(
+            client,
+            trajectory,
+            method=method,
+            resistance_ohm=resistance_ohm,
+            every=every,
+            window_s=window_s,
+            lead_s=self.lead_s,
+            progress=progress,
+        )
+        first = moved.telemetry_tick[0] if moved is not None and len(moved.telemetry_tick) else None
+        ticks = samples.telemetry_tick
+        if len(ticks):
+            begin = int(first) if first is not None else int(ticks[0])
+            self.device_s += (int(ticks[-1]) - begin) / samples.rate_hz
+        return samples
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self.client is not None:
+                hand_back(self.client)
+        finally:
+            self.transport.close()
+
+
+def hand_back(client: HostClient) -> None:
+    """Leave a controller disabled (its brakes hold the arm), whether the run finished, failed or was
+    interrupted: a host that goes quiet after this is not a lost host, and the next one finds no fault
+    latched. Best effort: a link already gone gets a warning, not a second error."""
+    try:
+        client.disable()
+    except (ProtocolError, OSError) as exc:
+        log.warning("could not disable the controller: %s", exc)

@@ -1,0 +1,270 @@
+"""The comparison of motions: plan each method's motion, stream it to a controller, measure it over
+one window shared by every motion compared.
+
+A comparison is a question: "be at the goal by the deadline; what does each motion cost from the
+start to the deadline plus settling?" Every motion is measured by the power analyzer over the same
+window (same start, same length: the deadline plus :data:`~host.streaming.HOLD_S`, rounded up to
+whole analyzer updates); a motion that arrives early holds at the goal, and that holding counts. The
+deadline defaults to the duration of the baseline, the straight path as the project times it (the
+paper's: every move at the velocity limit, FIR-smoothed). A motion that cannot arrive by the
+deadline is streamed and measured over a window of its own, and reported as late, not compared.
+
+``armhost run``, ``armhost reproduce`` and batch studies all call :class:`Experiment`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from host.devices import Controller
+from host.errors import HostError
+from host.grid import Grid
+from host.planning import PlanResult, plan
+from host.powermap import power_map
+from host.streaming import HOLD_S, PathSamples, PathSummary, summarize
+from host.trajectory import Trajectory, check_limits, from_path
+from protocol.robot import Robot
+
+__all__ = [
+    "ANALYZER_UPDATE_S",
+    "BASELINE",
+    "Comparison",
+    "Experiment",
+    "Motion",
+    "plan_motion",
+    "saving_pct",
+    "window_for",
+]
+
+BASELINE = "linear"  # what savings are measured against
+ANALYZER_UPDATE_S = 0.05  # the analyzer's update interval the energy window is rounded up to (s)
+MAX_STREAM_RATE_HZ = 1000  # setpoints per second: at most one per control tick of the default device
+
+Index = tuple[int, int]
+
+
+def window_for(deadline_s: float, update_s: float = ANALYZER_UPDATE_S) -> float:
+    """The energy window of a comparison with ``deadline_s``: the deadline plus :data:`HOLD_S` of
+    settling, rounded up to whole analyzer updates (s)."""
+    return math.ceil(round((deadline_s + HOLD_S) / update_s, 9)) * update_s
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Motion:
+    """What a method produces: the trajectory to stream and, for a grid method, its grid path."""
+
+    method: str
+    trajectory: Trajectory
+    plan: PlanResult | None = None
+
+    @property
+    def moves(self) -> int | None:
+        """Grid moves of the path, or ``None`` for a motion that is not a grid path."""
+        return self.plan.moves if self.plan is not None else None
+
+    @property
+    def path_deg(self) -> np.ndarray:
+        """The path in degrees, ``(n, 2)``: the grid path, or the trajectory's trace."""
+        if self.plan is not None:
+            return self.plan.path_deg
+        return np.asarray(np.degrees(self.trajectory.q))
+
+    @property
+    def grid_cost(self) -> float | None:
+        return self.plan.cost if self.plan is not None else None
+
+
+def plan_motion(
+    robot: Robot,
+    grid: Grid,
+    costs: np.ndarray,
+    start: Index,
+    goal: Index,
+    method: str,
+    *,
+    acceleration_limit: float,
+) -> Motion:
+    """The motion of ``method`` from ``start`` to ``goal`` (grid indices): the grid planner's path,
+    timed by :func:`~host.trajectory.from_path` under the robot's velocity limit and
+    ``acceleration_limit``. Raises ``ValueError`` for an unknown method, the planner's errors and
+    :class:`~host.errors.TrajectoryError`."""
+    vmax = robot.limits.velocity_rad_s
+    result = plan(costs, grid, start, goal, method, velocity_limit_rad_s=vmax)
+    traj = from_path(np.radians(result.path_deg), velocity_limit=vmax, acceleration_limit=acceleration_limit)
+    return Motion(method, traj, result)
+
+
+@dataclass
+class Comparison:
+    """What a comparison measured: per finished motion its samples and summary, in the order run.
+
+    ``window_s`` is the window every compared motion was measured over; ``late`` the methods that
+    could not arrive by the deadline (measured over windows of their own, not compared);
+    ``partial`` whether the run ended before every motion was streamed.
+    """
+
+    robot: Robot
+    grid: Grid
+    costs: np.ndarray
+    start_deg: tuple[float, float]
+    goal_deg: tuple[float, float]
+    motions: list[Motion]
+    samples: list[PathSamples]
+    summaries: list[PathSummary]
+    deadline_s: float
+    window_s: float
+    late: list[str]
+    settings: dict[str, object]
+    wall_s: float = 0.0
+    device_s: float = 0.0
+    partial: bool = False
+
+    @property
+    def methods(self) -> list[str]:
+        return [m.method for m in self.motions]
+
+    def saving_pct(self, *, copper: bool = False) -> float | None:
+        """The first motion's saving against the baseline over the shared window (percent), in
+        supply energy or in copper loss (:func:`saving_pct`)."""
+        return saving_pct(self.summaries, self.late, copper=copper)
+
+
+def saving_pct(
+    summaries: list[PathSummary], late: list[str], *, copper: bool = False, baseline: str = BASELINE
+) -> float | None:
+    """The first path's saving against ``baseline`` (percent), in supply energy or in copper loss;
+    ``None`` if either is missing or late, or the first is the baseline."""
+    by = {s.method: s for s in summaries}
+    if not summaries:
+        return None
+    main = summaries[0].method
+    if baseline not in by or main == baseline or main in late or baseline in late:
+        return None
+    if copper:
+        return 100.0 * (1.0 - by[main].copper_loss_j / by[baseline].copper_loss_j)
+    return 100.0 * (1.0 - by[main].energy_j / by[baseline].energy_j)
+
+
+Progress = Callable[[str, float], None]
+
+
+@dataclass
+class Experiment:
+    """A comparison of ``methods`` (the first is the one judged) from ``start`` to ``goal``.
+
+    Every motion is planned when the experiment is made, before anything is streamed, so a motion
+    that cannot be planned costs no run. :meth:`run` streams them to a controller in order;
+    :meth:`result` gives what finished, also after a failure or an interrupt (``partial``).
+    """
+
+    robot: Robot
+    grid: Grid
+    start: Index
+    goal: Index
+    methods: list[str]
+    acceleration_limit: float
+    stream_rate: int = 100
+    deadline_s: float | None = None
+    motions: list[Motion] = field(init=False)
+    finished: list[PathSamples] = field(init=False, default_factory=list)
+
+    def __post_init__(self) -> None:
+        if not self.methods:
+            raise ValueError("no method to compare")
+        if not 1 <= self.stream_rate <= MAX_STREAM_RATE_HZ:
+            raise HostError(f"stream rate: must be 1..{MAX_STREAM_RATE_HZ} Hz, got {self.stream_rate}")
+        self.methods = list(dict.fromkeys(self.methods))  # each once, in order
+        vmax = self.robot.limits.velocity_rad_s
+        check_limits(vmax, self.acceleration_limit)
+        self.began = time.perf_counter()
+        self.costs = power_map(self.robot, self.grid)
+        self.motions = [self._plan(m) for m in self.methods]
+        by = {m.method: m for m in self.motions}
+        baseline = by.get(BASELINE) or self._plan(BASELINE)
+        if self.deadline_s is None:
+            self.deadline_s = baseline.trajectory.duration_s
+        elif not (math.isfinite(self.deadline_s) and self.deadline_s > 0):
+            raise HostError(f"deadline: must be a positive number of seconds, got {self.deadline_s:g}")
+        self.window_s = window_for(self.deadline_s)
+
+    def _plan(self, method: str) -> Motion:
+        return plan_motion(
+            self.robot,
+            self.grid,
+            self.costs,
+            self.start,
+            self.goal,
+            method,
+            acceleration_limit=self.acceleration_limit,
+        )
+
+    def arrives(self, motion: Motion) -> bool:
+        """Whether ``motion`` is at the goal by the deadline."""
+        assert self.deadline_s is not None
+        return motion.trajectory.duration_s <= self.deadline_s + 1e-9
+
+    @property
+    def late(self) -> list[str]:
+        return [m.method for m in self.motions if not self.arrives(m)]
+
+    def every(self, motion: Motion) -> int:
+        """Trajectory samples per setpoint at the stream rate."""
+        return max(1, round(motion.trajectory.rate_hz / self.stream_rate))
+
+    def run(self, controller: Controller, progress: Progress | None = None) -> Comparison:
+        """Stream every motion to ``controller`` and measure it; raises
+        :class:`~host.errors.StreamError` (what finished before stays in :attr:`finished`)."""
+        resistance = self.robot.actuator.resistance_ohm
+        self.controller = controller
+        for motion in self.motions[len(self.finished) :]:
+            window = self.window_s if self.arrives(motion) else window_for(motion.trajectory.duration_s)
+            report = (lambda f, m=motion.method: progress(m, f)) if progress else None
+            self.finished.append(
+                controller.run_path(
+                    motion.trajectory,
+                    method=motion.method,
+                    every=self.every(motion),
+                    window_s=window,
+                    resistance_ohm=resistance,
+                    progress=report,
+                )
+            )
+        return self.result()
+
+    def result(self) -> Comparison:
+        """The comparison of the motions that finished so far (``partial`` if not all did)."""
+        assert self.deadline_s is not None
+        done = self.motions[: len(self.finished)]
+        controller = getattr(self, "controller", None)
+        settings: dict[str, object] = {
+            "velocity_limit_rad_s": self.robot.limits.velocity_rad_s,
+            "acceleration_limit_rad_s2": self.acceleration_limit,
+            "stream_rate_hz": self.stream_rate,
+            "deadline_s": self.deadline_s,
+            "transport": controller.link if controller is not None else None,
+        }
+        if len(done) < len(self.motions):
+            settings["partial"] = True
+        p0 = self.grid.degrees_of(np.array([self.start, self.goal]))
+        return Comparison(
+            robot=self.robot,
+            grid=self.grid,
+            costs=self.costs,
+            start_deg=(float(p0[0, 0]), float(p0[0, 1])),
+            goal_deg=(float(p0[1, 0]), float(p0[1, 1])),
+            motions=done,
+            samples=list(self.finished),
+            summaries=[summarize(s) for s in self.finished],
+            deadline_s=self.deadline_s,
+            window_s=self.window_s,
+            late=[m.method for m in done if not self.arrives(m)],
+            settings=settings,
+            wall_s=time.perf_counter() - self.began,
+            device_s=controller.device_s if controller is not None else 0.0,
+            partial=len(done) < len(self.motions),
+        )

@@ -1,0 +1,98 @@
+"""Reports of a comparison: the table people read and the JSON machines read.
+
+``armhost run`` prints them from a :class:`~host.experiment.Comparison`; ``armhost replay`` prints
+the same from a recording (:class:`Report` is what both have), so the two agree exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from host.experiment import BASELINE, Comparison, saving_pct
+from host.streaming import HOLD_S, PathSummary
+
+__all__ = ["Report", "paths_json", "paths_table", "report_of"]
+
+
+@dataclass(frozen=True)
+class Report:
+    """The figures a report prints: per path its summary, grid moves and grid cost (``None`` for a
+    motion that is not a grid path); the deadline, and the methods that arrived after it."""
+
+    summaries: list[PathSummary]
+    moves: list[int | None]
+    grid_costs: list[float | None]
+    deadline_s: float
+    late: list[str]
+
+    def saving_pct(self, *, copper: bool = False) -> float | None:
+        return saving_pct(self.summaries, self.late, copper=copper)
+
+
+def report_of(comparison: Comparison) -> Report:
+    return Report(
+        comparison.summaries,
+        [m.moves for m in comparison.motions],
+        [m.grid_cost for m in comparison.motions],
+        comparison.deadline_s,
+        comparison.late,
+    )
+
+
+def paths_json(report: Report) -> list[dict[str, object]]:
+    """Per path: its summary (:meth:`PathSummary.to_json`), moves, grid cost and whether it arrived
+    by the deadline."""
+    return [
+        {**s.to_json(), "moves": m, "grid_cost": c, "arrives_by_deadline": s.method not in report.late}
+        for s, m, c in zip(report.summaries, report.moves, report.grid_costs, strict=True)
+    ]
+
+
+def summary_json(report: Report) -> dict[str, object]:
+    """The comparison's figures as JSON: paths, savings, deadline and the shared window."""
+    compared = [s.window_s for s in report.summaries if s.method not in report.late]
+    return {
+        "paths": paths_json(report),
+        "deadline_s": report.deadline_s,
+        "window_s": compared[0] if compared else None,
+        "saving_pct": report.saving_pct(),
+        "copper_saving_pct": report.saving_pct(copper=True),
+    }
+
+
+def paths_table(report: Report) -> list[str]:
+    """The table of paths, the saving line and how the window was chosen."""
+    lines = [
+        f"{'path':<11}{'moves':>6}{'duration':>10}{'supply energy':>15}{'copper loss':>13}{'max error':>11}"
+    ]
+    for s, m in zip(report.summaries, report.moves, strict=True):
+        moves = "—" if m is None else str(m)
+        late = "  late: not compared" if s.method in report.late else ""
+        lines.append(
+            f"{s.method:<11}{moves:>6}{s.duration_s:>9.3f}s{s.energy_j:>13.4f} J{s.copper_loss_j:>11.4f} J"
+            f"{np.degrees(s.max_tracking_error_rad):>10.3f}°{late}"
+        )
+    saving = report.saving_pct()
+    first = report.summaries[0].method if report.summaries else None
+    if saving is not None:
+        lines.append(
+            f"saving of {first} against {BASELINE}: {saving:.1f}% of the supply energy, "
+            f"{report.saving_pct(copper=True):.1f}% of the copper loss"
+        )
+    compared = [s for s in report.summaries if s.method not in report.late]
+    if compared:
+        lines.append(
+            f"(every path measured over the same window from its start: the {report.deadline_s:.2f} s "
+            f"deadline plus at least {HOLD_S:g} s of holding, in whole analyzer updates: "
+            f"{compared[0].window_s:.2f} s)"
+        )
+    for slow in (x for x in report.summaries if x.method in report.late):
+        lines.append(
+            f"({slow.method} takes {slow.duration_s:.2f} s, after the {report.deadline_s:.2f} s deadline: "
+            f"measured over a window of its own, {slow.window_s:.2f} s, and not compared; --deadline "
+            f"{math.ceil(slow.duration_s * 100 - 1e-9) / 100:.2f} compares it)"
+        )
+    return lines

@@ -1,0 +1,163 @@
+"""Both programs' terminal conventions (protocol/console.py, protocol/launch.py): Ctrl-C at any moment
+is one ``error: interrupted`` line and status 130, a closed stdout ends quietly, a terminal that cannot
+encode θ gets ASCII, library log lines reach stderr with a prefix."""
+
+from __future__ import annotations
+
+import gc
+import io
+import logging
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from protocol.console import INTERRUPTED, PIPE_CLOSED, Console
+
+HOST = [sys.executable, "-m", "host"]
+SHORT_RUN = ["run", "--start", "0,0", "--goal", "30,0", "--method", "linear"]
+
+
+def run_console(command: object) -> tuple[int, str]:
+    err = io.StringIO()
+    code = Console(stderr=err).run(command)  # type: ignore[arg-type]
+    return code, err.getvalue()
+
+
+def test_an_interrupt_is_one_line_and_130() -> None:
+    def command() -> int:
+        raise KeyboardInterrupt
+
+    assert run_console(command) == (INTERRUPTED, "error: interrupted\n")
+
+
+def test_an_interrupt_a_library_swallowed_still_ends_the_program() -> None:
+    """python-can's clean-up once swallowed the KeyboardInterrupt and the run exited 0: the signal is
+    remembered, not only raised."""
+
+    def command() -> int:
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1)  # the handler runs here and raises
+        except KeyboardInterrupt:
+            pass  # what a careless library does
+        return 0
+
+    assert run_console(command) == (INTERRUPTED, "error: interrupted\n")
+
+
+def test_an_interrupt_inside_a_destructor_is_not_printed(capsys: pytest.CaptureFixture[str]) -> None:
+    class Bus:
+        def __del__(self) -> None:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1)
+
+    def command() -> int:
+        Bus()  # collected at once: the interrupt lands in __del__, which Python cannot raise from
+        gc.collect()
+        return 0
+
+    assert run_console(command) == (INTERRUPTED, "error: interrupted\n")
+    assert "Exception ignored" not in capsys.readouterr().err
+
+
+def test_an_interrupt_turned_into_another_error_is_still_an_interrupt() -> None:
+    """numpy's import turns a KeyboardInterrupt into an ImportError."""
+
+    def command() -> int:
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1)
+        except KeyboardInterrupt as exc:
+            raise ImportError("PyCapsule_Import could not import module 'datetime'") from exc
+        return 0
+
+    assert run_console(command) == (INTERRUPTED, "error: interrupted\n")
+
+
+def test_other_errors_are_not_hidden() -> None:
+    def command() -> int:
+        raise ZeroDivisionError("a bug")
+
+    with pytest.raises(ZeroDivisionError):
+        Console(stderr=io.StringIO()).run(command)
+
+
+def test_log_lines_have_a_prefix_and_levels() -> None:
+    err = io.StringIO()
+    console = Console(stderr=err)
+
+    def command() -> int:
+        console.configure(verbose=0)
+        logging.getLogger("host.x").info("not shown")
+        logging.getLogger("host.x").warning("shown")
+        console.configure(verbose=1)
+        logging.getLogger("protocol.y").info("now shown")
+        return 0
+
+    assert console.run(command) == 0
+    assert err.getvalue() == "warning: shown\nnote: now shown\n"
+
+
+def interrupted_at(delay_s: float, *argv: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    process = subprocess.Popen(
+        [*HOST, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd
+    )
+    time.sleep(delay_s)
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=60)
+    return subprocess.CompletedProcess(process.args, process.returncode, out, err)
+
+
+@pytest.mark.parametrize("delay_s", [0.08, 0.15, 0.3, 0.6, 1.0])
+def test_ctrl_c_from_start_up_to_the_end_of_a_run(tmp_path: Path, delay_s: float) -> None:
+    """While Python imports the program (the first few hundred ms), while it plans, streams and
+    records: one line, 130, and no recording left at the path unless it is complete. (A signal in
+    the interpreter's own first milliseconds, before any code of ours runs, is Python's to handle.)"""
+    target = tmp_path / "run.rrd"
+    done = interrupted_at(delay_s, *SHORT_RUN, "--record", str(target))
+    if done.returncode == 0:  # it finished before the signal came
+        return
+    assert done.returncode == INTERRUPTED, done.stderr
+    assert done.stderr.endswith("error: interrupted\n") and "Traceback" not in done.stderr, done.stderr
+    assert [line for line in done.stderr.splitlines() if line.startswith("error:")] == ["error: interrupted"]
+    assert (
+        not target.exists()
+        or subprocess.run([*HOST, "replay", str(target)], capture_output=True).returncode == 0
+    )
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".partial")]  # no temporary file left
+
+
+def test_a_closed_stdout_ends_quietly() -> None:
+    plan = subprocess.Popen(
+        [*HOST, "plan", "--start", "0,0", "--goal", "90,0", "--json"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    assert plan.stdout is not None and plan.stderr is not None
+    plan.stdout.close()  # the reader goes away at once, as `| head -c0` does
+    err = plan.stderr.read()
+    assert plan.wait(timeout=60) == PIPE_CLOSED
+    assert err == b""
+
+
+def test_a_terminal_that_cannot_encode_gets_ascii() -> None:
+    env = {**os.environ, "PYTHONIOENCODING": "ascii"}
+    out = subprocess.run(
+        [*HOST, "plan", "--start", "0,0", "--goal", "90,0"], capture_output=True, env=env, check=True
+    )
+    text = out.stdout.decode("ascii")
+    assert "(0 deg, 0 deg) -> (90 deg, 0 deg)" in text and "th2" in text
+
+
+def test_a_negative_angle_is_a_value_not_an_option(capsys: pytest.CaptureFixture[str]) -> None:
+    from host.cli import main
+
+    assert main(["plan", "--start", "-10,0", "--goal", "90,0"]) == 1
+    err = capsys.readouterr().err
+    assert err == "error: --start: θ1 = -10° is outside the joint limits [0°, 180°]\n"
+    assert main(["plan", "--start", "10,-170", "--goal", "90,-10", "--json"]) == 0
