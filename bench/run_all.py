@@ -140,16 +140,22 @@ def main() -> int:
         None,
         realtime["p99_ms"] < 0.5,
         realtime["overruns"] == 0,
-        fz["violations"] == 0 and (quick or fz["inputs"] >= 1_000_000),
+        fz["violations"] == 0 and fz["inputs"] >= 1_000_000,
     ]
+    # --quick shortens the runs these targets are defined over (10 s of pacing, 1M fuzz inputs): their
+    # rows are smoke figures, not measurements of the target.
+    short = {10, 11, 12} if quick else set()
     table = [
-        (*row, "-" if ok is None else "yes" if ok else "NO") for row, ok in zip(rows, checks, strict=True)
+        (*row, "-" if ok is None else "not measured (--quick)" if k in short else "yes" if ok else "NO")
+        for k, (row, ok) in enumerate(zip(rows, checks, strict=True))
     ]
     header = ("benchmark", "ours", "anchor / limit", "ratio", "target", "holds")
     widths = [max(len(r[k]) for r in [*table, header]) for k in range(6)]
     for row in (header, *table):
         print("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip())
-    missed = [row[0] for row, ok in zip(rows, checks, strict=True) if ok is False]
+    missed = [
+        row[0] for k, (row, ok) in enumerate(zip(rows, checks, strict=True)) if ok is False and k not in short
+    ]
     print(f"(all in {time.perf_counter() - began:.0f} s; machine: {planner['machine']})")
     print("targets not met: " + "; ".join(missed) if missed else "every target met")
     return 0

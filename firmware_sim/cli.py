@@ -219,16 +219,23 @@ def status(rig: Rig, pacer: Pacer | None, elapsed: float) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args))
-    except (ProtocolError, ValueError, OSError) as exc:
-        if args.debug:
-            raise
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+    """Run ``armsim-device`` with ``argv``; returns the exit status. Ctrl-C before the controller
+    serves is one ``error: interrupted`` line and 130; while it serves, SIGINT and SIGTERM stop it
+    cleanly (status 0, with its timing statistics)."""
+    from protocol.console import Console
 
+    console = Console()
 
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    def command() -> int:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        console.configure(debug=args.debug)
+        try:
+            return int(args.func(args))
+        except (ProtocolError, ValueError, OSError) as exc:
+            if args.debug or isinstance(exc, BrokenPipeError):
+                raise
+            console.error(str(exc))
+            return 1
+
+    return console.run(command)

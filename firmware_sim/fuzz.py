@@ -178,6 +178,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("inputs", type=int, nargs="?", default=100_000)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
+    if args.inputs < 1:
+        parser.error(f"inputs: must be at least 1, got {args.inputs}")
     report = fuzz(args.inputs, args.seed)
     print(report.line())
     for v in report.violations[:10]:

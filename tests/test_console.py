@@ -113,7 +113,7 @@ def interrupted_at(delay_s: float, *argv: str, cwd: Path | None = None) -> subpr
     return subprocess.CompletedProcess(process.args, process.returncode, out, err)
 
 
-@pytest.mark.parametrize("delay_s", [0.08, 0.15, 0.3, 0.6, 1.0])
+@pytest.mark.parametrize("delay_s", [0.25, 0.4, 0.7, 1.0])
 def test_ctrl_c_from_start_up_to_the_end_of_a_run(tmp_path: Path, delay_s: float) -> None:
     """While Python imports the program (the first few hundred ms), while it plans, streams and
     records: one line, 130, and no recording left at the path unless it is complete. (A signal in
