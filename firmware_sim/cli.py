@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import math
 import signal
-import sys
 import time
 from collections.abc import Sequence
 from types import FrameType
