@@ -28,21 +28,23 @@ class TickResult:
 
 def tick_python(plant: ArmPlant, motors: Motors, state: State, duty: tuple[float, float, float],
                 substeps: int, dt: float) -> TickResult:  # fmt: skip
-    """Reference: ``substeps`` RK4 steps under latched ``duty``, energies by the trapezoid rule."""
-    tau, damp = motors.torque_and_damping(duty)
+    """Reference: ``substeps`` RK4 steps under latched ``duty``, the joint torques from the motors'
+    law (:meth:`Motors.joint_torques`) at every stage, energies by the trapezoid rule."""
+
+    def drive(qd: tuple[float, ...]) -> tuple[float, float, float]:
+        return motors.joint_torques(duty, qd)
 
     def powers(s: State) -> tuple[float, float, float, float, float, float]:
         m = motors.sample(duty, s[3:])
         f = plant.friction(s[3:])
-        joint = sum((tau[j] - damp[j] * s[3 + j]) * s[3 + j] for j in range(3))
         friction = sum(f[j] * s[3 + j] for j in range(3))
-        return m.supply_w, m.copper_w, m.shaft_w, joint, friction, m.supply_current
+        return m.supply_w, m.copper_w, m.shaft_w, m.joint_w, friction, m.supply_current
 
     before = powers(state)
     energies = [0.0] * 5
     currents = []
     for _ in range(substeps):
-        state = plant.step(state, tau, dt, damping=damp)
+        state = plant.step(state, (0.0, 0.0, 0.0), dt, drive=drive)
         after = powers(state)
         for k in range(5):
             energies[k] += 0.5 * (before[k] + after[k]) * dt
@@ -60,8 +62,8 @@ class Hardware:
         p, a = plant.p, motors.actuator
         self._params = (
             p.m1, p.m2, p.l1, p.l2, p.g, *p.rotor_inertia, *p.viscous, *p.coulomb, p.coulomb_speed,
-            motors.gain, motors.damping, a.supply_v, a.resistance_ohm, a.back_emf_v_s_per_rad * a.gear_ratio,
-            a.quiescent_a,
+            motors.torque_per_amp, a.efficiency, motors.smoothing_speed, a.supply_v, a.resistance_ohm,
+            motors.emf_per_rad_s, a.quiescent_a,
         )  # fmt: skip
 
     def tick(self, state: State, duty: tuple[float, float, float], substeps: int, dt: float) -> TickResult:

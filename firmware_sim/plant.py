@@ -26,17 +26,20 @@ which at rest are the paper's eq. 7. The tests check all of it against an indepe
 Lagrangian built from the Cartesian kinematics alone, and against conservation of KE + PE.
 
 Equation of motion: (M(q) + J_r) q̈ + C(q, q̇) + G(q) + τ_friction(q̇) = τ, where J_r is the rotor
-inertia reflected through each gearbox (constant, diagonal) and τ the gearbox output torques.
+inertia reflected through each gearbox (constant, diagonal) and τ the gearbox output torques (a
+function of the motors' duties and q̇: :mod:`firmware_sim.motor`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 __all__ = ["ArmParameters", "ArmPlant", "ArmState"]
 
 State = tuple[float, float, float, float, float, float]  # θ0, θ1, θ2, θ̇0, θ̇1, θ̇2
+Drive = Callable[[tuple[float, ...]], tuple[float, float, float]]  # joint velocities → torques
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,14 +130,10 @@ class ArmPlant:
         )
 
     def acceleration(
-        self,
-        state: State,
-        tau: tuple[float, float, float],
-        friction: bool = True,
-        damping: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        self, state: State, tau: tuple[float, float, float], friction: bool = True, drive: Drive | None = None
     ) -> tuple[float, float, float]:
-        """q̈ from the equation of motion for joint torques ``tau − damping·q̇`` (N·m; the damping
-        term is how a voltage-driven motor's back-EMF enters, see :mod:`firmware_sim.motor`)."""
+        """q̈ from the equation of motion for joint torques ``tau`` plus ``drive(q̇)`` (N·m; the
+        drive is how voltage-driven motors enter, see :mod:`firmware_sim.motor`)."""
         q, qd = state[:3], state[3:]
         m00, m11, m12, m22 = self.mass_matrix(q)
         jr = self.p.rotor_inertia
@@ -143,9 +142,10 @@ class ArmPlant:
         m22 += jr[2]
         c, g = self.coriolis(q, qd), self.gravity(q)
         f = self.friction(qd) if friction else (0.0, 0.0, 0.0)
-        r0 = tau[0] - damping[0] * qd[0] - c[0] - g[0] - f[0]
-        r1 = tau[1] - damping[1] * qd[1] - c[1] - g[1] - f[1]
-        r2 = tau[2] - damping[2] * qd[2] - c[2] - g[2] - f[2]
+        u = drive(qd) if drive is not None else (0.0, 0.0, 0.0)
+        r0 = tau[0] + u[0] - c[0] - g[0] - f[0]
+        r1 = tau[1] + u[1] - c[1] - g[1] - f[1]
+        r2 = tau[2] + u[2] - c[2] - g[2] - f[2]
         det = m11 * m22 - m12 * m12
         return r0 / m00, (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
@@ -171,12 +171,13 @@ class ArmPlant:
         tau: tuple[float, float, float],
         dt: float,
         friction: bool = True,
-        damping: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        drive: Drive | None = None,
     ) -> State:
-        """One classical RK4 step of ``dt`` seconds with ``tau`` and ``damping`` held (zero-order hold)."""
+        """One classical RK4 step of ``dt`` seconds with ``tau`` held (zero-order hold) and the
+        velocity-dependent ``drive(q̇)`` (N·m) evaluated at every stage."""
 
         def acc(s: State, t: tuple[float, float, float], f: bool) -> tuple[float, float, float]:
-            return self.acceleration(s, t, f, damping)
+            return self.acceleration(s, t, f, drive)
 
         q0, q1, q2, w0, w1, w2 = state
         a = acc(state, tau, friction)

@@ -120,7 +120,7 @@ class Rig:
                 (a.coulomb_nm,) * 3,
             )
         )
-        self.motors = Motors(a)
+        self.motors = Motors(a, self.plant.p.coulomb_speed)
         self.hardware = Hardware(self.plant, self.motors)
         self.encoders = Encoders(a)
         self.adc = CurrentAdc(a)

@@ -1,6 +1,6 @@
-"""The integer firmware: no float anywhere in it, and its computed-torque law against a float64
-reference fed the same sensor values (firmware_sim.plant's inverse dynamics, itself checked
-against a sympy derivation)."""
+"""The integer firmware: no float anywhere in it, and its computed-torque law and drive against a
+float64 reference fed the same sensor values (firmware_sim.plant's inverse dynamics, itself checked
+against a sympy derivation, and the gearbox's direction rule written here)."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from firmware_sim.firmware.constants import FirmwareConstants, build_constants
 from firmware_sim.firmware.controller import Controller, Reference, from_wire
 from firmware_sim.plant import ArmParameters, ArmPlant
 from protocol.messages import ANGLE, TORQUE, VELOCITY
-from protocol.robot import Robot
+from protocol.robot import Actuator, Robot
 
 MAX_HOLDING_TORQUE = 0.0318  # N·m: eq. 7 at θ1 = θ2 = 0 for the paper's arm
 FLOAT_NAMES = {"float", "math", "numpy", "np", "truediv", "fsum", "round"}
@@ -145,6 +145,57 @@ def test_integer_ctc_matches_float_reference(
     expected = float_ctc(robot, k, sensed_q, sensed_qd, decoded)
     worst = max(abs(a - b) for a, b in zip(tau, expected, strict=True))
     assert worst <= 1e-3 * MAX_HOLDING_TORQUE, (worst, tau, expected)
+    # the drive: current and duty of the float torque by the same rule, written here in float64
+    ctl.drive(ctl.torque, ref.velocity)
+    a = robot.actuator
+    currents, duties = float_drive(a, expected, decoded["v"], sensed_qd)
+    driving = 1 / (a.gear_ratio * a.efficiency * a.torque_constant_nm_per_a)  # the larger A per N·m
+    for j in range(3):
+        assert abs(ctl.current[j] / 2**24 - currents[j]) <= 1.1e-3 * MAX_HOLDING_TORQUE * driving + 1e-6
+        assert abs(ctl.duty[j] / 2**15 - duties[j]) <= 1e-3
+
+
+def float_drive(
+    a: Actuator, tau: list[float], motion: list[float], velocity: list[float], deadband: float = 0.01
+) -> tuple[list[float], list[float]]:
+    """Currents (A) and duties of the drive in float64: power flowing back through the gearbox (τ·ω < 0
+    with |ω| beyond the deadband) needs τ·η/(N·kt), driving or holding τ/(N·η·kt); then the current
+    and duty limits, the voltage R·i + ke·N·q̇ over the supply."""
+    currents, duties = [], []
+    for t, w, v in zip(tau, motion, velocity, strict=True):
+        back = abs(w) > deadband and t * w < 0
+        n_kt = a.gear_ratio * a.torque_constant_nm_per_a
+        i = t * a.efficiency / n_kt if back else t / (n_kt * a.efficiency)
+        i = max(-a.current_limit_a, min(a.current_limit_a, i))
+        duty = (a.resistance_ohm * i + a.back_emf_v_s_per_rad * a.gear_ratio * v) / a.supply_v
+        currents.append(i)
+        duties.append(max(-a.max_duty, min(a.max_duty, duty)))
+    return currents, duties
+
+
+@pytest.mark.parametrize(
+    ("torque", "motion", "flow"),
+    [
+        (0.02, -0.5, "back-driven"),  # holding the arm up while it is lowered
+        (-0.02, 0.5, "back-driven"),  # braking a joint moving up
+        (0.02, 0.5, "driving"),
+        (-0.02, -0.5, "driving"),
+        (0.02, 0.0, "driving"),  # holding at rest
+        (0.02, -0.009, "driving"),  # within the deadband
+        (-0.02, 0.009, "driving"),
+        (0.02, -0.011, "back-driven"),  # just beyond it
+    ],
+)
+def test_drive_takes_the_gearbox_the_way_power_flows(
+    robot: Robot, torque: float, motion: float, flow: str
+) -> None:
+    a = robot.actuator
+    k = constants(robot)
+    ctl = Controller(k)
+    ctl.drive([round(torque * 2**28)] * 3, [round(motion * 2**16)] * 3)
+    n_kt = a.gear_ratio * a.torque_constant_nm_per_a
+    expected = torque * a.efficiency / n_kt if flow == "back-driven" else torque / (n_kt * a.efficiency)
+    assert ctl.current[0] / 2**24 == pytest.approx(expected, rel=2e-5)
 
 
 def test_holding_torque_at_rest_is_eq_7(robot: Robot) -> None:
@@ -168,7 +219,7 @@ def test_holding_torque_at_rest_is_eq_7(robot: Robot) -> None:
 def test_drive_limits_current_and_duty(robot: Robot) -> None:
     k = constants(robot)
     ctl = Controller(k)
-    duty = ctl.drive([2**31 - 1, -(2**31), 0])
+    duty = ctl.drive([2**31 - 1, -(2**31), 0], [0, 0, 0])
     assert ctl.current[0] == k.current_limit_q24 and ctl.current[1] == -k.current_limit_q24
     assert abs(duty[0]) <= k.max_duty_q15 and abs(duty[1]) <= k.max_duty_q15 and duty[2] == 0
     assert ctl.saturated & 0b011 == 0b011

@@ -5,12 +5,14 @@ stream stops."""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from rig_helpers import Bench, smoothed_trajectory, tracking_error
+from test_motor import law_torque, smoothed_law_torque, winding_current
 
 from firmware_sim.hardware import tick_python
 from firmware_sim.rig import Pacer, Rig, RigConfig, run_realtime
@@ -20,6 +22,8 @@ from host.powermap import power_map
 from protocol.messages import VELOCITY, DeviceState, FaultCode, Setpoint
 from protocol.robot import Robot
 
+State = tuple[float, float, float, float, float, float]
+Duty = tuple[float, float, float]
 angle = st.floats(-3.0, 3.0)
 speed = st.floats(-4.0, 4.0)
 duty = st.floats(-0.95, 0.95)
@@ -55,23 +59,127 @@ def test_lockstep_runs_are_bit_identical(robot: Robot) -> None:
     assert a.state == b.state and a.analyzer.energy == b.analyzer.energy
 
 
-def test_energy_balances(robot: Robot) -> None:
-    rig = Rig(robot, None, RigConfig(initial_deg=(0.0, 10.0, 20.0)))
-    start = rig.state
-    ke0, pe0 = rig.plant.energy(start)
-    rig = scripted_move(robot)
+def cosine_move(robot: Robot, start_deg: tuple[float, float], goal_deg: tuple[float, float],
+                substeps: int = 4) -> tuple[Rig, list[tuple[State, Duty]]]:  # fmt: skip
+    """A rest-to-rest move of θ1, θ2 in 0.6 s with a cosine velocity profile, commanded directly and
+    run in lockstep (0.1 s of holding before, 0.2 s after); returns the rig and, for every tick, the
+    state and the latched duties its hardware step started from."""
+    rig = Rig(robot, None, RigConfig(initial_deg=(0.0, *start_deg), substeps=substeps))
+    seconds, hold_ticks = 0.6, 200
+    rig.enable()
+    n = round(seconds * rig.config.rate_hz)
+    span = [math.radians(g - s) for s, g in zip(start_deg, goal_deg, strict=True)]
+    for k in range(1, n + 1):
+        x = 0.5 - 0.5 * math.cos(math.pi * k / n)
+        w = 0.5 * math.pi / seconds * math.sin(math.pi * k / n)
+        rig.command(100 + k, (0.0, *(math.radians(s) + d * x for s, d in zip(start_deg, span, strict=True))),
+                    (0.0, span[0] * w, span[1] * w))  # fmt: skip
+    ticks: list[tuple[State, Duty]] = []
+    for _ in range(100 + n + hold_ticks):
+        ticks.append((rig.state, rig.duty_latched))
+        rig.step()
+    return rig, ticks
+
+
+@dataclass
+class Integrals:
+    """Energies (J) integrated by the test itself from the electrical equation and the gearbox law
+    (``test_motor``: smoothed as the integrator applies it, and the unsmoothed law of power flow)."""
+
+    supply: float = 0.0
+    copper: float = 0.0
+    shaft: float = 0.0
+    gearbox_loss: float = 0.0
+    gearbox_loss_unsmoothed: float = 0.0
+    back_driven_shaft: float = 0.0  # ∫ min(0, shaft power) per joint: power flowing back
+
+
+def integrate_independently(rig: Rig, ticks: list[tuple[State, Duty]]) -> Integrals:
+    """Trapezoidal integrals over the plant's own steps: each tick's four steps are replayed from the
+    state and duties it started with (the replay must land on the rig's next state, bit for bit),
+    and the powers at every step are computed here, from the actuator's constants alone."""
+    a, dt, out = rig.actuator, rig.dt, Integrals()
+    eps = rig.plant.p.coulomb_speed
+
+    def powers(s: State, duty: Duty) -> tuple[float, ...]:
+        supply, copper, shaft, loss, sharp, back = a.quiescent_a * a.supply_v, 0.0, 0.0, 0.0, 0.0, 0.0
+        for d, w in zip(duty, s[3:], strict=True):
+            i = winding_current(a, d, w)
+            p_shaft = a.back_emf_v_s_per_rad * a.gear_ratio * w * i
+            supply += d * i * a.supply_v
+            copper += i * i * a.resistance_ohm
+            shaft += p_shaft
+            loss += p_shaft - smoothed_law_torque(a, i, w, eps) * w
+            sharp += p_shaft - law_torque(a, i, w) * w
+            back += min(0.0, p_shaft)
+        return supply, copper, shaft, loss, sharp, back
+
+    for k, (state, duty) in enumerate(ticks):
+        before = powers(state, duty)
+        for _ in range(rig.config.substeps):
+            state = rig.hardware.tick(state, duty, 1, dt).state
+            after = powers(state, duty)
+            out.supply += 0.5 * (before[0] + after[0]) * dt
+            out.copper += 0.5 * (before[1] + after[1]) * dt
+            out.shaft += 0.5 * (before[2] + after[2]) * dt
+            out.gearbox_loss += 0.5 * (before[3] + after[3]) * dt
+            out.gearbox_loss_unsmoothed += 0.5 * (before[4] + after[4]) * dt
+            out.back_driven_shaft += 0.5 * (before[5] + after[5]) * dt
+            before = after
+        assert state == (ticks[k + 1][0] if k + 1 < len(ticks) else rig.state)
+    return out
+
+
+@pytest.mark.parametrize(
+    ("start", "goal"),
+    [((90.0, 0.0), (0.0, 0.0)), ((45.0, 45.0), (45.0, -45.0)), ((10.0, 20.0), (50.0, -40.0))],
+    ids=["lowering θ1", "lowering θ2", "θ1 up, θ2 down"],
+)
+def test_energy_balances_with_the_gearbox_losing_the_way_power_flows(
+    robot: Robot, start: tuple[float, float], goal: tuple[float, float]
+) -> None:
+    """On the rig in lockstep: (1) what the supply gave the motors is copper loss plus shaft power;
+    (2) shaft power less the gearbox's loss, the loss computed here by the law (1 − η of the shaft
+    power driving, 1/η − 1 of it back-driven), is what the integrator delivered to the joints; (3)
+    that joint work went into the arm's kinetic and potential energy and friction (the plant's own
+    energy function). Each to integration accuracy: (1) and (2) are evaluated here at the rig's own
+    plant steps, so they agree to rounding; (3) compares the trapezoid rule over 250 µs steps with
+    the RK4 state, and its residual (a few 1e-6 of the supply energy, mostly where a joint's velocity
+    dithers through the law's smoothing band while it holds) is shown to be integration error: it
+    shrinks like the step squared.
+
+    Sensitive to the law (the mutation argument): a gearbox applying η both ways, as the model used
+    to, keeps (1) and (3) — both hold for any torque law the integrator and its energy accounting
+    share — but gives joint work η·∫shaft, off from (2) by (1/η − η)·|∫ back-driven shaft power|.
+    The moves lower the arm, so that difference is asserted to be many thousand times (2)'s
+    tolerance: the old law fails (2). (Checked by hand once: the old τ = N·η·kt·i in the kernel and
+    the reference fails all three cases.)
+    """
+    rig, ticks = cosine_move(robot, start, goal)
+    ke0, pe0 = rig.plant.energy(ticks[0][0])
     ke1, pe1 = rig.plant.energy(rig.state)
-    e = rig.energy
+    e, a = rig.energy, rig.actuator
+    ours = integrate_independently(rig, ticks)
     seconds = rig.tick / rig.config.rate_hz
-    quiescent = rig.actuator.supply_v * rig.actuator.quiescent_a * seconds
-    # electrical: what the supply gave the motors is copper loss plus mechanical power at the shafts
+    quiescent = a.supply_v * a.quiescent_a * seconds
+    # (1) electrical, and the rig's integrals equal the ones computed here
     assert e.supply - quiescent == pytest.approx(e.copper + e.shaft, rel=1e-9)
-    # the gearbox: τ_joint = N·η·kt·i and ω_motor = N·ω_joint, so the joints receive η of the shaft
-    # power (η both ways, as the motor model states); the rest is the gearbox's loss
-    assert e.copper > 0 and abs(e.shaft) > 1e-3 * e.supply
-    assert e.joint == pytest.approx(rig.actuator.efficiency * e.shaft, rel=1e-9)
-    # mechanical: work at the joints went into the arm's energy and friction
-    assert e.joint == pytest.approx((ke1 + pe1) - (ke0 + pe0) + e.friction, abs=1e-6 * e.supply)
+    assert (e.supply, e.copper, e.shaft) == pytest.approx((ours.supply, ours.copper, ours.shaft), rel=1e-9)
+    # (2) the gearbox: shaft − the law's loss = joint work; the loss is positive, and the law's
+    # smoothing next to rest (firmware_sim.motor) changes it by a small fraction
+    tolerance = 1e-9 * e.supply
+    assert e.shaft - ours.gearbox_loss == pytest.approx(e.joint, abs=tolerance)
+    assert ours.gearbox_loss > 0
+    assert ours.gearbox_loss == pytest.approx(ours.gearbox_loss_unsmoothed, rel=1e-2)
+    old_law_error = (1 / a.efficiency - a.efficiency) * abs(ours.back_driven_shaft)
+    assert old_law_error > 1e6 * tolerance
+    # (3) mechanical: work at the joints went into the arm's energy and friction
+    residual = e.joint - ((ke1 + pe1) - (ke0 + pe0) + e.friction)
+    assert abs(residual) <= 1e-5 * e.supply
+    fine, _ = cosine_move(robot, start, goal, substeps=40)
+    ke2, pe2 = fine.plant.energy(fine.state)
+    fine_residual = fine.energy.joint - ((ke2 + pe2) - (ke0 + pe0) + fine.energy.friction)
+    assert abs(fine_residual) <= abs(residual) / 30  # ∝ h²: 100× for 10× finer steps
 
 
 def test_analyzer_within_its_accuracy(robot: Robot) -> None:

@@ -20,6 +20,7 @@ voltage                Q24     ±128 V
 duty                   Q15     ±1
 sin, cos               Q30     ±1
 gains Kp, Kd           Q16     1/s², 1/s
+current per torque     Q16     ±32768 A/(N·m), 1.5e-5 A/(N·m)
 =====================  ======  ==========================================
 """
 
@@ -104,7 +105,9 @@ class FirmwareConstants:
     vel_filter_shift: int
     current_per_adc_q24: int
     # drive
-    amp_per_nm_q16: int  # 1 / (N η kt)
+    amp_per_nm_q16: int  # 1 / (N η kt): the motor drives the load (and holding)
+    amp_per_nm_backdriven_q16: int  # η / (N kt): the load back-drives the motor (τ·ω < 0)
+    backdrive_deadband_q16: int  # Q16 rad/s: a |velocity| at or below it drives (holding)
     ohm_q16: int
     volt_per_rad_s_q16: int  # ke · N: back-EMF per joint velocity
     inv_supply_q16: int
@@ -126,11 +129,17 @@ def build_constants(
     damping: float = 1.0,
     hold_deceleration: float = 20.0,
     velocity_filter_shift: int = 2,
+    backdrive_deadband: float = 0.01,
 ) -> FirmwareConstants:
-    """The integer constants for ``robot`` driven by ``actuator`` (default: the robot's preset)."""
+    """The integer constants for ``robot`` driven by ``actuator`` (default: the robot's preset);
+    ``backdrive_deadband`` (rad/s) is the speed below which the drive takes the gearbox's driving
+    form (see :meth:`Controller.drive`). Raises :class:`SimConfigError` for values the firmware
+    cannot use."""
     a = actuator or robot.actuator
     if not 100 <= rate_hz <= 20000:
         raise SimConfigError("rate_hz must be 100..20000")
+    if not (math.isfinite(backdrive_deadband) and backdrive_deadband >= 0):
+        raise SimConfigError(f"backdrive_deadband must be ≥ 0 rad/s, not {backdrive_deadband!r}")
     wn = 2 * math.pi * natural_frequency_hz
     if wn / rate_hz > 0.2:
         raise SimConfigError(f"ωn·T = {wn / rate_hz:.2f}: too fast a loop for {rate_hz} Hz (keep it ≤ 0.2)")
@@ -159,6 +168,8 @@ def build_constants(
         vel_filter_shift=velocity_filter_shift,
         current_per_adc_q24=q(a.current_adc_range_a / (1 << (a.current_adc_bits - 1)), 24),
         amp_per_nm_q16=q(1 / (a.gear_ratio * a.efficiency * a.torque_constant_nm_per_a), 16),
+        amp_per_nm_backdriven_q16=q(a.efficiency / (a.gear_ratio * a.torque_constant_nm_per_a), 16),
+        backdrive_deadband_q16=q(backdrive_deadband, 16),
         ohm_q16=q(a.resistance_ohm, 16),
         volt_per_rad_s_q16=q(a.back_emf_v_s_per_rad * a.gear_ratio, 16),
         inv_supply_q16=q(1 / a.supply_v, 16),

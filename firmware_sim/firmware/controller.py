@@ -6,8 +6,9 @@ reference of this tick from :class:`Reference`, computes the computed-torque law
 
     τ = M(q) (q̈d + Kd (q̇d − q̇) + Kp (qd − q)) + C(q, q̇) + G(q) + τ_ff
 
-with M including the rotors' reflected inertia, and turns τ into a current, a voltage (resistive drop
-plus back-EMF) and a PWM duty within the current and duty limits. Q formats: see
+with M including the rotors' reflected inertia, and turns τ into a current (through the gearbox's
+efficiency the way power flows, :meth:`Controller.drive`), a voltage (resistive drop plus back-EMF)
+and a PWM duty within the current and duty limits. Q formats: see
 :mod:`firmware_sim.firmware.constants`. Joint order: θ0 (base yaw), θ1 (shoulder), θ2 (elbow).
 """
 
@@ -217,13 +218,22 @@ class Controller:
         self.torque = tau
         return tau
 
-    def drive(self, tau: Vector) -> Vector:
-        """Torque → current (limited) → voltage (R·i + back-EMF) → duty (limited), per joint."""
+    def drive(self, tau: Vector, motion: Vector) -> Vector:
+        """Torque → current (limited) → voltage (R·i + back-EMF) → duty (limited), per joint.
+
+        The current depends on which way power flows through the gearbox (the law is in
+        :mod:`firmware_sim.motor`), decided per joint by the sign of τ·ω with ω = ``motion`` (Q16
+        rad/s; the ISR passes the reference velocity, which is free of encoder noise and exactly 0
+        while holding): beyond the deadband and against the torque, the load back-drives the motor
+        and i = τ·η/(N·kt); otherwise (driving, or |ω| within the deadband) i = τ/(N·η·kt).
+        """
         k = self.k
-        limit, max_duty = k.current_limit_q24, k.max_duty_q15
+        limit, max_duty, band = k.current_limit_q24, k.max_duty_q15, k.backdrive_deadband_q16
         saturated = 0
         for j in range(3):
-            i = mul(tau[j], k.amp_per_nm_q16, 20)
+            t, w = tau[j], motion[j]
+            backdriven = (w > band and t < 0) or (w < -band and t > 0)
+            i = mul(t, k.amp_per_nm_backdriven_q16 if backdriven else k.amp_per_nm_q16, 20)
             if i > limit or i < -limit:
                 i = limit if i > 0 else -limit
                 saturated |= 1 << j
@@ -246,4 +256,4 @@ class Controller:
             self.torque = [0, 0, 0]
             return self.duty
         ref.update(tick)
-        return self.drive(self.computed_torque(ref))
+        return self.drive(self.computed_torque(ref), ref.velocity)
