@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import math
 import os
@@ -112,7 +113,13 @@ def writable_path(
 ) -> Path:
     """``path`` as a :class:`~pathlib.Path` if a file can be written there (with ``directory``: if
     the directory exists or can be created and is writable); otherwise raises ``error`` naming
-    ``option``. Called before the work, so that a bad output path costs nothing and loses nothing."""
+    ``option``. Called before the work, so that a bad output path costs nothing and loses nothing.
+
+    The check is a real write: a small temporary file is created in the directory (for a directory
+    that does not exist yet, in its nearest existing ancestor), written, synced and removed, so a
+    read-only or full file system, or one that takes no files (``/proc``), is refused here and not
+    after the work. An existing target must be a regular file: outputs are written beside it and
+    renamed over it."""
     target = Path(path)
     if directory:
         if target.exists() and not target.is_dir():
@@ -123,15 +130,30 @@ def writable_path(
     else:
         if target.is_dir():
             raise error(f"{option}: {path} is a directory")
+        if target.exists() and not target.is_file():
+            raise error(f"{option}: {path} is not a regular file")
         where = target.parent
         if not where.exists():
             raise error(f"{option}: the directory {where} does not exist")
     if not where.is_dir():
         raise error(f"{option}: {where} is not a directory")
-    if not os.access(where, os.W_OK | os.X_OK):
-        raise error(f"{option}: cannot write in {where}")
     if not directory and target.exists() and not os.access(target, os.W_OK):
         raise error(f"{option}: {path} is not writable")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".armhost-probe-", dir=where)
+    except OSError as exc:
+        raise error(f"{option}: cannot create a file in {where}: {exc.strerror or exc}") from None
+    try:
+        try:
+            if os.write(fd, bytes(4096)) < 4096:  # one block; a short write: the last bytes free
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            os.fsync(fd)  # a full file system may accept the write and refuse only here
+        finally:
+            os.close(fd)
+    except OSError as exc:
+        raise error(f"{option}: cannot write in {where}: {exc.strerror or exc}") from None
+    finally:
+        Path(probe).unlink(missing_ok=True)
     return target
 
 
