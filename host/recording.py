@@ -1,87 +1,257 @@
-"""Rerun recordings of a run (rerun-sdk 0.41), and reading them back.
+"""Rerun recordings of a run (rerun-sdk 0.41), reading them back, and showing them in Rerun's viewer.
 
-Layout of a recording (timeline ``sim_time``, device time since the first path's start):
+Layout of a recording (application ``armsim``, a fresh UUID as recording id for every run):
 
-- ``map`` — the energy map W(θ1, θ2) as a colour-mapped image, with every path drawn over it
-  (``map/paths/<method>``: the grid path, ``map/executed/<method>``: the telemetered one);
-- ``paths/<method>/…`` — time series: ``position/θk``, ``planned/θk``, ``velocity/θk``,
-  ``current/θk``, ``torque/θk`` (from current through the actuator's torque constant),
-  ``supply_power``, ``analyzer/power``, ``analyzer/energy``; and ``paths/<method>/samples``, the
-  raw arrays :func:`host.streaming.summarize` needs, as static values, so that
-  ``armhost replay`` recomputes exactly what ``armhost run`` printed;
-- ``arm/<method>`` — the arm in 3D (base, elbow, end effector) at 50 Hz;
-- ``events`` — what happened on the link, as a text log.
+- timelines: ``sim_time`` (a duration: controller time, the paths one after the other in the order
+  they were streamed, the first sample of the run at 0; a path on the same controller clock as the
+  one before keeps the real gap, a path on a fresh controller starts :data:`PATH_GAP_S` after the
+  previous one's last sample) and ``tick`` (a sequence: the controller's own tick that stamped the
+  sample, the number its event log speaks in). Every time-indexed sample is on both; nothing is on
+  ``log_time`` (everything goes through ``send_columns``).
+- ``world`` (static: ``ViewCoordinates`` right-handed, Z up) and ``world/arm/<method>`` — the arm in
+  3D (base, elbow, end effector, m) at about 50 Hz;
+- ``map`` (static) — the energy map W(θ1, θ2) as a colour-mapped image; ``map/paths/<method>``, the
+  grid path, ``map/executed/<method>``, the telemetered one;
+- ``paths/<method>/…`` — time series, each with a static ``SeriesLines`` naming it for the legend
+  ("equal-time θ1"): ``position/θk``, ``planned/θk``, ``velocity/θk``, ``current/θk``, ``torque/θk``
+  (from current through the actuator's torque constant), ``supply_power``, ``analyzer/power``,
+  ``analyzer/energy``;
+- ``events/<method>`` — what the host saw of the path as a text log at its ticks (the stream's start
+  and end, setpoints submitted, applied and retransmitted, gaps in telemetry, the energy window, and
+  the controller's own event log where the samples carry one);
+- static blocks read back by :func:`read_samples`: ``paths/<method>/samples`` (the raw arrays
+  :func:`host.streaming.summarize` needs), ``run`` (methods, moves, grid costs, deadline, late
+  paths, recording id), ``run/settings`` (one typed value per setting) and, logged last after a
+  flush, ``run/complete``.
 
-Bulk series go through ``send_columns``; the blueprint that lays them out is embedded in the file.
+Integrity: every block carries the SHA-256 ``digest`` of its own values (dtype, shape and bytes of
+each array, in name order); ``run/complete`` carries the digest of the format name, the run's and
+every path's digests, in run order. Reading checks all of them, that the file ends in Rerun's footer
+(a file cut short does not) and, first, that ``rerun rrd verify`` can decode it (the SDK's decoder
+aborts the process on some damaged input; the CLI's crash is contained in its own process). So
+``armhost replay`` prints exactly what ``armhost run`` printed, or fails with one error.
+
+Writing encodes the recording in memory (a ``BinaryStream``) and writes it with Python's own I/O to a
+temporary file that is renamed over the target only when complete: an error (a full disk) is one
+exception, never the SDK's log lines or a hung writer thread, and never a partial file.
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import json
+import logging
 import math
 import os
+import re
+import socket
+import subprocess
+import sys
 import tempfile
+import time
+import urllib.parse
+import uuid
+import warnings
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from importlib.util import find_spec
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
+import pyarrow as pa  # type: ignore[import-untyped]
 import rerun as rr
 import rerun.blueprint as rrb
 
-from host.errors import RecordingError
-from host.streaming import HOLD_S, PathSamples, summarize
+from host.errors import HostError, RecordingError
+from host.streaming import PathSamples, summarize
 
 if TYPE_CHECKING:
     from host.experiment import Comparison
     from host.report import Report
 
-__all__ = ["RecordingError", "read_report", "read_samples", "record"]
+__all__ = [
+    "FORMAT",
+    "PATH_GAP_S",
+    "RecordingError",
+    "Viewer",
+    "blueprint",
+    "check_viewer",
+    "encode",
+    "open_viewer",
+    "read_report",
+    "read_samples",
+    "record",
+    "rerun_executable",
+    "serve",
+]
+
+log = logging.getLogger(__name__)
+
+FORMAT = "armsim-recording/2"  # what the blocks below mean; part of every digest
+APPLICATION_ID = "armsim"
+PATH_GAP_S = 0.25  # between paths streamed to different controllers, on sim_time (s)
+FLUSH_TIMEOUT_S = 60.0  # the SDK's in-memory encoder has this long to finish (s)
+SEND_TIMEOUT_S = 30.0  # a viewer has this long to take the whole recording (s)
+VERIFY_TIMEOUT_S = 120.0  # `rerun rrd verify` of a recording (s)
+ARM_RATE_HZ = 50.0  # poses of the 3D arm per second of sim_time
 
 JOINTS = ("θ0", "θ1", "θ2")
-_ARRAYS = (
-    "planned_t",
-    "planned_q",
-    "telemetry_tick",
-    "position",
-    "velocity",
-    "current",
-    "supply_power",
-    "reading_tick",
-    "reading_power",
-    "reading_energy",
+_SCALARS = {
+    "rate_hz": np.float64,
+    "start_tick": np.int64,
+    "end_tick": np.int64,
+    "window_end_tick": np.int64,
+    "resistance_ohm": np.float64,
+    "submitted": np.int64,
+    "applied": np.int64,
+    "retransmissions": np.int64,
+}
+_ARRAYS = {
+    "planned_t": np.float64,
+    "planned_q": np.float64,
+    "telemetry_tick": np.int64,
+    "position": np.float64,
+    "velocity": np.float64,
+    "current": np.float64,
+    "supply_power": np.float64,
+    "reading_tick": np.int64,
+    "reading_power": np.float64,
+    "reading_energy": np.float64,
+}
+# Text log levels, as the viewer colours them.
+INFO, WARN, ERROR = (
+    str(level) for level in (rr.TextLogLevel.INFO, rr.TextLogLevel.WARN, rr.TextLogLevel.ERROR)
 )
-_SCALARS = (
-    "rate_hz",
-    "start_tick",
-    "end_tick",
-    "window_end_tick",
-    "resistance_ohm",
-    "submitted",
-    "applied",
-    "retransmissions",
-)
+_COLOURS = [(255, 80, 80), (80, 200, 255), (255, 220, 60), (160, 255, 120)]
+
+# A block's values as logged and as read back: numeric arrays, lists of text, or None (a null).
+Value = np.ndarray | list[str] | None
+Block = dict[str, Value]
 
 
-def _time(ticks: np.ndarray, rate: float, offset: int) -> rr.TimeColumn:
-    ns = np.round((np.asarray(ticks, dtype=np.int64) - offset) * (1e9 / rate)).astype(np.int64)
-    return rr.TimeColumn("sim_time", duration=ns.astype("timedelta64[ns]"))
+# --- writing --------------------------------------------------------------------------------------
 
 
-def _series(
-    rec: rr.RecordingStream, path: str, ticks: np.ndarray, values: np.ndarray, rate: float, offset: int
-) -> None:
-    if len(ticks):
-        rec.send_columns(
-            path, indexes=[_time(ticks, rate, offset)], columns=rr.Scalars.columns(scalars=values)
-        )
+def record(path: str | Path | None, result: Comparison, *, connect: str | None = None) -> str:
+    """Write ``result`` as a Rerun recording to ``path`` (if given) and, with ``connect``, send it
+    to the Rerun viewer or server listening at that gRPC URL (``rerun+http://127.0.0.1:9876/proxy``);
+    returns the recording id, a fresh UUID.
+
+    The file is written to a temporary file beside ``path`` and renamed to it only when complete:
+    whatever stops the writing (an error, Ctrl-C, a full disk), no partial file is left at ``path``,
+    and an existing file there is replaced only by a complete one. Raises :class:`RecordingError` if
+    there is nothing to record, the file cannot be written or the viewer cannot be reached.
+    """
+    if not result.samples:
+        raise RecordingError("nothing to record: no path finished")
+    recording_id = str(uuid.uuid4())
+    if path is not None:
+        data = encode(result, recording_id)
+        _write_atomically(Path(path), data)
+    if connect is not None:
+        _send(connect, result, recording_id)
+    return recording_id
 
 
-def blueprint(methods: list[str]) -> rrb.Blueprint:
+def encode(result: Comparison, recording_id: str) -> bytes:
+    """``result`` as the bytes of an ``.rrd`` file (recording ``recording_id``, blueprint embedded,
+    Rerun's footer at the end)."""
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+    stream = rr.binary_stream(rec)
+    try:
+        with _strict():
+            _log_recording(rec, result, recording_id, FLUSH_TIMEOUT_S)
+        rec.disconnect()  # ends the stream: Rerun's footer
+        data = stream.read(flush=True, flush_timeout_sec=FLUSH_TIMEOUT_S)
+    except RuntimeError as exc:  # the SDK's encoder failed or timed out
+        raise RecordingError(f"cannot encode the recording: {exc}") from exc
+    finally:
+        rec.disconnect()
+    if not data:
+        raise RecordingError("cannot encode the recording: the Rerun SDK produced no data")
+    return data
+
+
+def _write_atomically(target: Path, data: bytes) -> None:
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".partial", dir=target.parent)
+    except OSError as exc:
+        raise RecordingError(f"cannot write {target}: {exc.strerror or exc}") from exc
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)  # as open() would create it (mkstemp makes it 0600)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())  # a full disk may only say so here
+        os.replace(tmp, target)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise RecordingError(f"cannot write {target}: {exc.strerror or exc}") from exc
+        raise
+
+
+def check_viewer(url: str, *, timeout_s: float = 5.0) -> None:
+    """Raise :class:`RecordingError` unless ``url`` is a Rerun gRPC URL
+    (``rerun+http://HOST:PORT/proxy``, also ``rerun://`` and ``rerun+https://``) at which something
+    accepts connections: called before the work, so that ``record(…, connect=url)`` after it does not
+    fail for a mistyped URL or a viewer that was never started."""
+    parts = urllib.parse.urlsplit(url)
+    if parts.scheme not in ("rerun", "rerun+http", "rerun+https") or parts.path != "/proxy":
+        raise RecordingError(f"{url!r} is not a Rerun gRPC URL such as rerun+http://127.0.0.1:9876/proxy")
+    try:
+        port = parts.port or (443 if parts.scheme == "rerun+https" else 9876)
+    except ValueError as exc:
+        raise RecordingError(f"{url!r}: {exc}") from None
+    try:
+        with socket.create_connection((parts.hostname or "127.0.0.1", port), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise RecordingError(
+            f"no Rerun viewer at {url} ({exc.strerror or exc}); start one with 'rerun' or 'rerun --serve-web'"
+        ) from None
+
+
+def _send(url: str, result: Comparison, recording_id: str) -> None:
+    check_viewer(url)
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+    try:
+        try:
+            rec.connect_grpc(url)
+        except ValueError as exc:  # not a rerun+http(s)://…/proxy URL
+            raise RecordingError(f"cannot send the recording to {url}: {exc}") from exc
+        with _strict():
+            _log_recording(rec, result, recording_id, SEND_TIMEOUT_S)
+        rec.flush(timeout_sec=SEND_TIMEOUT_S)
+    except RuntimeError as exc:  # unreachable, or the connection failed
+        raise RecordingError(f"cannot send the recording to {url}: {exc}") from exc
+    finally:
+        rec.disconnect()
+
+
+@contextlib.contextmanager
+def _strict() -> Iterator[None]:
+    """The SDK raises on a misuse instead of printing a warning and dropping the data."""
+    before = rr.strict_mode()
+    rr.set_strict_mode(True)
+    try:
+        yield
+    finally:
+        rr.set_strict_mode(before)
+
+
+def blueprint(methods: Sequence[str]) -> rrb.Blueprint:
+    """The viewer's layout for a recording of ``methods``."""
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
                 rrb.Spatial2DView(origin="map", name="energy map W(θ1, θ2) with the paths"),
-                rrb.Spatial3DView(origin="arm", name="arm"),
+                rrb.Spatial3DView(origin="world", name="arm"),
             ),
             rrb.Vertical(
                 rrb.TimeSeriesView(
@@ -109,244 +279,707 @@ def blueprint(methods: list[str]) -> rrb.Blueprint:
             ),
             column_shares=[2, 3],
         ),
+        rrb.TimePanel(timeline="sim_time"),
         collapse_panels=True,
     )
 
 
-def record(path: str | Path, result: Comparison) -> None:
-    """Write ``result`` to ``path`` as a Rerun recording with its blueprint embedded; raises
-    :class:`RecordingError` if the file cannot be written.
+@dataclass(frozen=True)
+class _Clock:
+    """Where one path's ticks lie on the recording's timelines."""
 
-    The recording is written to a temporary file beside ``path`` and renamed to it only when it is
-    complete: whatever stops the writing (an error, Ctrl-C, a full disk), no partial file is left at
-    ``path``, and an existing file there is replaced only by a complete one.
-    """
-    target = Path(path)
+    rate_hz: float
+    first_tick: int  # the path's earliest tick
+    last_tick: int
+    begin_ns: int  # sim_time of first_tick
+
+    def ns(self, ticks: np.ndarray | Sequence[int]) -> np.ndarray:
+        offset = np.asarray(ticks, dtype=np.int64) - self.first_tick
+        return self.begin_ns + np.round(offset * (1e9 / self.rate_hz)).astype(np.int64)
+
+    @property
+    def end_ns(self) -> int:
+        return int(self.ns([self.last_tick])[0])
+
+    def indexes(self, ticks: np.ndarray | Sequence[int]) -> list[rr.TimeColumn]:
+        ticks = np.asarray(ticks, dtype=np.int64)
+        return [
+            rr.TimeColumn("sim_time", duration=self.ns(ticks).astype("timedelta64[ns]")),
+            rr.TimeColumn("tick", sequence=ticks),
+        ]
+
+
+def _planned_ticks(s: PathSamples) -> np.ndarray:
+    return s.start_tick + np.round(np.asarray(s.planned_t) * s.rate_hz).astype(np.int64)
+
+
+def _clocks(samples: Sequence[PathSamples]) -> list[_Clock]:
+    """The paths one after the other on ``sim_time``, the first sample at 0."""
+    clocks: list[_Clock] = []
+    for s in samples:
+        ticks = np.concatenate(
+            [
+                np.asarray(s.telemetry_tick, dtype=np.int64),
+                np.asarray(s.reading_tick, dtype=np.int64),
+                _planned_ticks(s),
+                np.array([s.start_tick, s.end_tick, s.window_end_tick], dtype=np.int64),
+                np.array([tick for tick, _, _ in _device_events(s)], dtype=np.int64),
+            ]
+        )
+        first, last = int(ticks.min()), int(ticks.max())
+        if not clocks:
+            begin = 0
+        else:
+            prev = clocks[-1]
+            if first > prev.last_tick and s.rate_hz == prev.rate_hz:  # the same controller's clock
+                begin = int(prev.ns([first])[0])
+            else:  # a fresh controller: its ticks start again
+                begin = prev.end_ns + round(PATH_GAP_S * 1e9)
+        clocks.append(_Clock(float(s.rate_hz), first, last, begin))
+    return clocks
+
+
+def _log_recording(rec: rr.RecordingStream, result: Comparison, recording_id: str, timeout_s: float) -> None:
     methods = [s.method for s in result.samples]
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".partial", dir=target.parent)
-    except OSError as exc:
-        raise RecordingError(f"cannot write {path}: {exc.strerror or exc}") from exc
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # as open() would create it (mkstemp makes it 0600)
-    try:
-        rec = rr.RecordingStream("armsim", recording_id=f"armsim-run-{'-'.join(methods)}")
-        try:
-            try:  # rerun's file sink reports I/O failures as RuntimeError
-                rec.save(tmp, default_blueprint=blueprint(methods))
-            except (RuntimeError, OSError) as exc:
-                raise RecordingError(f"cannot write {path}: {exc}") from exc
-            _log_run(rec, result, methods)
-            try:
-                rec.flush()
-            except (RuntimeError, OSError) as exc:
-                raise RecordingError(f"cannot write {path}: {exc}") from exc
-        finally:
-            rec.disconnect()
-        os.replace(tmp, target)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    rec.send_blueprint(blueprint(methods), make_active=False, make_default=True)
+    (s1, s2), (g1, g2) = result.start_deg, result.goal_deg
+    rec.send_recording_name(f"armsim ({s1:g}°, {s2:g}°) → ({g1:g}°, {g2:g}°): {', '.join(methods)}")
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    _log_map(rec, result)
+    act = result.robot.actuator
+    k_torque = act.gear_ratio * act.efficiency * act.torque_constant_nm_per_a
+    clocks = _clocks(result.samples)
+    digests: list[str] = []
+    for k, (s, clock) in enumerate(zip(result.samples, clocks, strict=True)):
+        colour = _COLOURS[k % len(_COLOURS)]
+        _log_series(rec, s, clock, colour, k_torque)
+        _log_arm(rec, result.robot, s, clock, colour)
+        _log_events(rec, s, clock)
+        block = _sample_block(s)
+        digests.append(_log_block(rec, f"paths/{s.method}/samples", block))
+    by_method = {m.method: m for m in result.motions}
+    motions = [by_method.get(m) for m in methods]
+    run: Block = {
+        "format": [FORMAT],
+        "recording_id": [recording_id],
+        "methods": methods,
+        "moves": np.array(
+            [np.nan if p is None or p.moves is None else p.moves for p in motions], dtype=np.float64
+        ),
+        "grid_cost": np.array(
+            [np.nan if p is None or p.grid_cost is None else p.grid_cost for p in motions], dtype=np.float64
+        ),
+        "late": np.array([m in result.late for m in methods], dtype=np.bool_),
+        "deadline_s": np.array([result.deadline_s], dtype=np.float64),
+    }
+    settings = _settings_block(result.settings)
+    run_digest = _log_block(rec, "run", run, extra=_prefixed(settings))
+    rec.log("run/settings", rr.AnyValues(drop_untyped_nones=False, **_arrow(settings)), static=True)
+    # the marker comes last: everything before it is in the stream when it is written
+    rec.flush(timeout_sec=timeout_s)
+    marker: Block = {
+        "format": [FORMAT],
+        "paths": np.array([len(digests)], dtype=np.int64),
+        "digest": [_chain(run_digest, digests)],
+    }
+    rec.log("run/complete", rr.AnyValues(**_arrow(marker)), static=True)
 
 
-def _log_run(rec: rr.RecordingStream, result: Comparison, methods: list[str]) -> None:
-    robot, grid = result.robot, result.grid
-    # the map: rows θ1 (as image y), columns θ2 (x)
-    w = result.costs
-    rec.log(
-        "map", rr.DepthImage((w / w.max()).astype(np.float32), colormap="viridis", meter=1.0), static=True
-    )
+def _log_map(rec: rr.RecordingStream, result: Comparison) -> None:
+    grid = result.grid
+    w = result.costs  # rows θ1 (as image y), columns θ2 (x)
+    levels = np.round(w / w.max() * 65535).astype(np.uint16)  # W / max W in 16 bits: half a float image
+    rec.log("map", rr.DepthImage(levels, colormap="viridis", meter=65535.0), static=True)
     t1, t2 = grid.theta1_deg(), grid.theta2_deg()
 
     def pixels(deg: np.ndarray) -> np.ndarray:
         return np.column_stack([(deg[:, 1] - t2[0]) / grid.step_deg, (deg[:, 0] - t1[0]) / grid.step_deg])
 
-    colours = [(255, 80, 80), (80, 200, 255), (255, 220, 60), (160, 255, 120)]
-    for k, (p, s) in enumerate(zip(result.motions, result.samples, strict=True)):
-        colour = colours[k % len(colours)]
-        rec.log(
-            f"map/paths/{s.method}",
-            rr.LineStrips2D([pixels(p.path_deg)], colors=[colour], radii=[0.6]),
-            static=True,
+    by_method = {m.method: m for m in result.motions}
+    for k, s in enumerate(result.samples):
+        colour = _COLOURS[k % len(_COLOURS)]
+        motion = by_method.get(s.method)
+        if motion is not None:
+            rec.log(
+                f"map/paths/{s.method}",
+                rr.LineStrips2D([pixels(motion.path_deg)], colors=[colour], radii=[0.6]),
+                static=True,
+            )
+        if len(s.position):
+            rec.log(
+                f"map/executed/{s.method}",
+                rr.LineStrips2D([pixels(np.degrees(s.position[:, 1:]))], colors=[colour], radii=[0.3]),
+                static=True,
+            )
+
+
+def _shade(colour: tuple[int, int, int], joint: int) -> tuple[int, int, int]:
+    """The method's colour, darker for θ0 and lighter for θ2, so a view of all joints tells them apart."""
+    if joint == 0:
+        return (colour[0] // 2, colour[1] // 2, colour[2] // 2)
+    if joint == 2:
+        return (
+            (colour[0] + 255) // 2,
+            (colour[1] + 255) // 2,
+            (colour[2] + 255) // 2,
         )
-        executed = np.degrees(s.position[:, 1:])
-        rec.log(
-            f"map/executed/{s.method}",
-            rr.LineStrips2D([pixels(executed)], colors=[colour], radii=[0.3]),
-            static=True,
+    return colour
+
+
+def _log_series(
+    rec: rr.RecordingStream, s: PathSamples, clock: _Clock, colour: tuple[int, int, int], k_torque: float
+) -> None:
+    base, m = f"paths/{s.method}", s.method
+
+    def series(
+        path: str, name: str, ticks: np.ndarray, values: np.ndarray, tint: tuple[int, int, int], width: float
+    ) -> None:
+        rec.log(path, rr.SeriesLines(names=[name], colors=[tint], widths=[width]), static=True)
+        if len(ticks):
+            rec.send_columns(path, indexes=clock.indexes(ticks), columns=rr.Scalars.columns(scalars=values))
+
+    telemetry = np.asarray(s.telemetry_tick, dtype=np.int64)
+    planned = _planned_ticks(s)
+    step = float(np.median(np.diff(planned))) if len(planned) > 1 else 1.0
+    period = float(np.median(np.diff(telemetry))) if len(telemetry) > 1 else step
+    plan = slice(None, None, max(1, round(period / max(step, 1.0))))  # at about the telemetry's rate
+    planned = planned[plan]
+    for j, joint in enumerate(JOINTS):
+        tint = _shade(colour, j)
+        series(f"{base}/position/{joint}", f"{m} {joint}", telemetry, s.position[:, j], tint, 2.0)
+        series(f"{base}/planned/{joint}", f"{m} {joint} planned", planned, s.planned_q[plan, j], tint, 1.0)
+        series(f"{base}/velocity/{joint}", f"{m} {joint} velocity", telemetry, s.velocity[:, j], tint, 2.0)
+        series(f"{base}/current/{joint}", f"{m} {joint} current", telemetry, s.current[:, j], tint, 2.0)
+        series(
+            f"{base}/torque/{joint}", f"{m} {joint} torque", telemetry, s.current[:, j] * k_torque, tint, 2.0
         )
-    offset = result.samples[0].start_tick if result.samples else 0
-    elapsed = 0
-    act = robot.actuator
-    k_torque = act.gear_ratio * act.efficiency * act.torque_constant_nm_per_a
-    for s in result.samples:
-        base = f"paths/{s.method}"
-        shift = offset - (s.start_tick - elapsed)  # paths follow each other on the timeline
-        rate = s.rate_hz
-        for j, name in enumerate(JOINTS):
-            _series(rec, f"{base}/position/{name}", s.telemetry_tick, s.position[:, j], rate, shift)
-            _series(rec, f"{base}/velocity/{name}", s.telemetry_tick, s.velocity[:, j], rate, shift)
-            _series(rec, f"{base}/current/{name}", s.telemetry_tick, s.current[:, j], rate, shift)
-            _series(rec, f"{base}/torque/{name}", s.telemetry_tick, s.current[:, j] * k_torque, rate, shift)
-            planned_ticks = s.start_tick + np.round(s.planned_t * rate).astype(np.int64)
-            _series(rec, f"{base}/planned/{name}", planned_ticks, s.planned_q[:, j], rate, shift)
-        _series(rec, f"{base}/supply_power", s.telemetry_tick, np.nan_to_num(s.supply_power), rate, shift)
-        _series(rec, f"{base}/analyzer/power", s.reading_tick, s.reading_power, rate, shift)
-        _series(rec, f"{base}/analyzer/energy", s.reading_tick, s.reading_energy, rate, shift)
-        _arm(rec, robot, s, shift)
-        rec.set_time("sim_time", duration=np.timedelta64(int((s.start_tick - shift) * 1e9 / rate), "ns"))
-        rec.log(
-            "events",
-            rr.TextLog(
-                f"{s.method}: streaming {s.submitted} setpoints, applied {s.applied}, "
-                f"{s.retransmissions} retransmitted",
-                level=rr.TextLogLevel.INFO,
-            ),
-        )
-        rec.set_time("sim_time", duration=np.timedelta64(int((s.window_end_tick - shift) * 1e9 / rate), "ns"))
-        rec.log("events", rr.TextLog(f"{s.method}: stopped, holding", level=rr.TextLogLevel.INFO))
-        rec.log(f"{base}/samples", rr.AnyValues(**_encode(s)), static=True)
-        # the next path starts one holding window after this one's window ends
-        elapsed = s.window_end_tick - s.start_tick + elapsed + round(HOLD_S * rate)
-    rec.log(
-        "run",
-        rr.AnyValues(
-            methods=methods,
-            moves=np.array(
-                [np.nan if p.moves is None else p.moves for p in result.motions], dtype=np.float64
-            ),
-            grid_cost=np.array(
-                [np.nan if p.grid_cost is None else p.grid_cost for p in result.motions], dtype=np.float64
-            ),
-            deadline_s=np.array([result.deadline_s], dtype=np.float64),
-            late=result.late or [""],
-            settings=[f"{k}={v}" for k, v in sorted(result.settings.items())],
-        ),
-        static=True,
+    power = np.nan_to_num(np.asarray(s.supply_power, dtype=np.float64))
+    series(f"{base}/supply_power", f"{m} supply power (telemetry)", telemetry, power, colour, 1.0)
+    series(f"{base}/analyzer/power", f"{m} supply power", s.reading_tick, s.reading_power, colour, 2.0)
+    series(f"{base}/analyzer/energy", f"{m} supply energy", s.reading_tick, s.reading_energy, colour, 2.0)
+
+
+def _log_arm(
+    rec: rr.RecordingStream, robot: Any, s: PathSamples, clock: _Clock, colour: tuple[int, int, int]
+) -> None:
+    ticks = np.asarray(s.telemetry_tick, dtype=np.int64)
+    if not len(ticks):
+        return
+    period = float(np.median(np.diff(ticks))) if len(ticks) > 1 else 1.0
+    every = max(1, round(s.rate_hz / ARM_RATE_HZ / max(1.0, period)))
+    q = np.asarray(s.position, dtype=np.float64)[::every]
+    t0, t1, t2 = q[:, 0], q[:, 1], q[:, 2]
+    reach1 = robot.l1 * np.cos(t1)
+    reach2 = reach1 + robot.l2 * np.cos(t1 + t2)
+    elbow = np.column_stack([reach1 * np.cos(t0), reach1 * np.sin(t0), robot.l1 * np.sin(t1)])
+    tip = np.column_stack(
+        [reach2 * np.cos(t0), reach2 * np.sin(t0), robot.l1 * np.sin(t1) + robot.l2 * np.sin(t1 + t2)]
+    )
+    points = np.stack([np.zeros_like(elbow), elbow, tip], axis=1)  # (n, 3 points, xyz)
+    path = f"world/arm/{s.method}"
+    rec.log(path, rr.LineStrips3D.from_fields(radii=[0.004], colors=[colour]), static=True)
+    rec.log(path, rr.Points3D.from_fields(radii=[0.008], colors=[colour]), static=True)
+    n = len(points)
+    rec.send_columns(
+        path,
+        indexes=clock.indexes(ticks[::every]),
+        columns=[
+            *rr.LineStrips3D.columns(strips=list(points)),
+            *rr.Points3D.columns(positions=points.reshape(-1, 3)).partition([3] * n),
+        ],
     )
 
 
-def _arm(rec: rr.RecordingStream, robot: Any, s: PathSamples, shift: int) -> None:
-    every = max(
-        1,
-        round(
-            s.rate_hz / 50 / max(1, np.median(np.diff(s.telemetry_tick)) if len(s.telemetry_tick) > 1 else 1)
-        ),
+_DEVICE_EVENT = re.compile(r"^tick (\d+): (.*)$", re.S)
+
+
+def _device_events(s: PathSamples) -> list[tuple[int, str, str]]:
+    """The controller's own event log for the path, if the samples carry one (``device_events``: the
+    lines of :attr:`protocol.session.DeviceEndpoint.events`, ``"tick N: text"``), as (tick, level,
+    text); none otherwise."""
+    events: list[tuple[int, str, str]] = []
+    for line in getattr(s, "device_events", None) or ():
+        match = _DEVICE_EVENT.match(str(line))
+        if match is None:
+            continue
+        text = match.group(2)
+        level = ERROR if text.startswith(("fault", "hello refused")) else INFO
+        events.append((int(match.group(1)), level, f"controller: {text}"))
+    return events
+
+
+def _host_events(s: PathSamples) -> list[tuple[int, str, str]]:
+    """What the host saw of the path, as (tick, level, text)."""
+    info, warn = INFO, WARN
+    events: list[tuple[int, str, str]] = []
+    telemetry = np.asarray(s.telemetry_tick, dtype=np.int64)
+    readings = np.asarray(s.reading_tick, dtype=np.int64)
+    period = int(np.median(np.diff(telemetry))) if len(telemetry) > 1 else 0
+    if len(telemetry):
+        every = f", every {period} ticks" if period else ""
+        events.append((int(telemetry[0]), info, f"first telemetry{every}"))
+    if len(readings):
+        events.append((int(readings[0]), info, "first power analyzer reading"))
+    span = f"ticks {s.start_tick}…{s.end_tick}"
+    events.append((s.start_tick, info, f"stream starts: {s.submitted} setpoints submitted for {span}"))
+    lost = s.submitted - s.applied
+    events.append(
+        (
+            s.end_tick,
+            warn if lost or s.retransmissions else info,
+            f"last setpoint due: {s.applied} of {s.submitted} applied"
+            + (f", {lost} not applied" if lost else "")
+            + f", {s.retransmissions} retransmitted; the arm holds at the goal",
+        )
     )
-    for k in range(0, len(s.telemetry_tick), every):
-        t0, t1, t2 = s.position[k]
-        reach1 = robot.l1 * math.cos(t1)
-        reach2 = reach1 + robot.l2 * math.cos(t1 + t2)
-        points = [
-            (0.0, 0.0, 0.0),
-            (reach1 * math.cos(t0), reach1 * math.sin(t0), robot.l1 * math.sin(t1)),
+    if period:
+        gaps = np.flatnonzero(np.diff(telemetry) > 2 * period)
+        for g in gaps[:20]:
+            silent = int(telemetry[g + 1] - telemetry[g])
+            events.append((int(telemetry[g]), warn, f"no telemetry for {silent} ticks"))
+        if len(gaps) > 20:
+            events.append((int(telemetry[gaps[20]]), warn, f"{len(gaps) - 20} more gaps in telemetry"))
+    try:
+        summary = summarize(s)
+    except HostError as exc:
+        events.append((s.window_end_tick, warn, f"energy window ends; no summary: {exc}"))
+    else:
+        events.append(
             (
-                reach2 * math.cos(t0),
-                reach2 * math.sin(t0),
-                robot.l1 * math.sin(t1) + robot.l2 * math.sin(t1 + t2),
-            ),
-        ]
-        rec.set_time(
-            "sim_time", duration=np.timedelta64(int((s.telemetry_tick[k] - shift) * 1e9 / s.rate_hz), "ns")
+                s.window_end_tick,
+                info,
+                f"energy window ends: {summary.energy_j:.4f} J supply energy, {summary.copper_loss_j:.4f} J "
+                f"copper loss over {summary.window_s:g} s",
+            )
         )
-        rec.log(
-            f"arm/{s.method}", rr.LineStrips3D([points], radii=[0.004]), rr.Points3D(points, radii=[0.008])
-        )
+    return events
 
 
-def _encode(s: PathSamples) -> dict[str, Any]:
-    values: dict[str, Any] = {"method": s.method}
-    for name in _SCALARS:
-        values[name] = float(getattr(s, name))
-    for name in _ARRAYS:
+def _log_events(rec: rr.RecordingStream, s: PathSamples, clock: _Clock) -> None:
+    events = sorted(_host_events(s) + _device_events(s), key=lambda e: e[0])
+    rec.send_columns(
+        f"events/{s.method}",
+        indexes=clock.indexes([tick for tick, _, _ in events]),
+        columns=rr.TextLog.columns(text=[text for _, _, text in events], level=[lvl for _, lvl, _ in events]),
+    )
+
+
+def _sample_block(s: PathSamples) -> Block:
+    block: Block = {"method": [s.method]}
+    for name, dtype in _SCALARS.items():
+        block[name] = np.array([getattr(s, name)], dtype=dtype)
+    for name, dtype in _ARRAYS.items():
         array = np.asarray(getattr(s, name))
-        values[name] = array.astype(np.float64).ravel()
-        values[f"{name}__shape"] = np.asarray(array.shape, dtype=np.float64)
-    return values
+        block[name] = np.ascontiguousarray(array, dtype=dtype).ravel()
+        block[f"{name}__shape"] = np.array(array.shape, dtype=np.int64)
+    return block
+
+
+def _settings_block(settings: Mapping[str, object]) -> Block:
+    """The run's settings, each as a typed value (bool, int64, float64, text or null)."""
+    block: Block = {}
+    for key, value in settings.items():
+        if value is None:
+            block[key] = None
+        elif isinstance(value, bool | np.bool_):
+            block[key] = np.array([bool(value)], dtype=np.bool_)
+        elif isinstance(value, int | np.integer):
+            block[key] = np.array([int(value)], dtype=np.int64)
+        elif isinstance(value, float | np.floating):
+            block[key] = np.array([float(value)], dtype=np.float64)
+        elif isinstance(value, str):
+            block[key] = [value]
+        else:
+            raise RecordingError(f"setting {key!r}: cannot record a value of type {type(value).__name__}")
+    return block
+
+
+def _prefixed(settings: Block) -> Block:
+    return {f"settings/{key}": value for key, value in settings.items()}
+
+
+def _arrow(block: Block) -> dict[str, Any]:
+    return {name: pa.nulls(1) if value is None else value for name, value in block.items()}
+
+
+def _log_block(rec: rr.RecordingStream, entity: str, block: Block, *, extra: Block | None = None) -> str:
+    """Log ``block`` at ``entity`` (static) with its digest (over ``extra`` too, which is logged
+    elsewhere); returns the digest."""
+    digest = _digest({**block, **(extra or {})})
+    rec.log(entity, rr.AnyValues(**_arrow(block), digest=[digest]), static=True)
+    return digest
+
+
+def _digest(block: Mapping[str, Value]) -> str:
+    """SHA-256 of a block: per value in name order, its name, kind, dtype, shape and bytes."""
+    h = hashlib.sha256(FORMAT.encode())
+    for name in sorted(block):
+        value = block[name]
+        h.update(name.encode() + b"\0")
+        if value is None:
+            h.update(b"null\0")
+        elif isinstance(value, list):
+            h.update(b"text\0" + json.dumps(value, ensure_ascii=False).encode() + b"\0")
+        else:
+            array = np.ascontiguousarray(value)
+            array = array.astype(array.dtype.newbyteorder("<"), copy=False)
+            h.update(f"array {array.dtype.str} {array.shape}\0".encode())
+            h.update(array.tobytes())
+    return h.hexdigest()
+
+
+def _chain(run_digest: str, path_digests: Sequence[str]) -> str:
+    return hashlib.sha256("\n".join([FORMAT, run_digest, *path_digests]).encode()).hexdigest()
+
+
+# --- reading --------------------------------------------------------------------------------------
 
 
 def read_samples(path: str | Path) -> tuple[list[PathSamples], dict[str, Any]]:
     """The per-path samples stored in a recording written by :func:`record`, in run order, and the
-    run's own values (methods, moves, grid costs, settings)."""
-    try:
-        reader = rr.chunk.RrdReader(str(path))
-        chunks = list(reader.stream())
-    except Exception as exc:  # the reader raises several kinds on a bad file
-        raise RecordingError(f"cannot read {path}: {exc}") from exc
-    found: dict[str, PathSamples] = {}
-    run: dict[str, Any] = {}
-    for chunk in chunks:
-        entity = str(chunk.entity_path)
-        if entity == "/run":
-            batch = chunk.to_record_batch()
-            run = {
-                name: batch.column(name).to_pylist()[0]
-                for name in batch.schema.names
-                if not name.startswith("rerun.")
-            }
-        if not (entity.startswith("/paths/") and entity.endswith("/samples")):
-            continue
-        batch = chunk.to_record_batch()
-        columns = {
-            name: batch.column(name).to_pylist()[0]
-            for name in batch.schema.names
-            if ":" not in name and not name.startswith("rerun.")
-        }
-        method = str(columns["method"][0])
-        kwargs: dict[str, Any] = {"method": method}
-        for name in _SCALARS:
-            value = float(columns[name][0])
-            kwargs[name] = value if name in ("rate_hz", "resistance_ohm") else int(value)
-        for name in _ARRAYS:
-            shape = tuple(int(v) for v in columns[f"{name}__shape"])
-            array = np.asarray(columns[name], dtype=np.float64).reshape(shape)
-            kwargs[name] = array.astype(np.int64) if name.endswith("_tick") else array
-        found[method] = PathSamples(**kwargs)
-    if not found or not run:
-        raise RecordingError(f"{path} holds no armsim run (no paths/*/samples)")
-    order = [str(m) for m in run["methods"]]
-    pairs = (str(item).split("=", 1) for item in run.get("settings", []))
-    run["settings"] = {key: _setting_value(value) for key, value in pairs}
-    return [found[m] for m in order if m in found], run
+    run's own values: ``methods``, ``moves``, ``grid_cost`` (per method, NaN where none), ``late``
+    (the methods that arrived after the deadline), ``deadline_s``, ``recording_id`` and
+    ``settings`` (each value with the type it was recorded with).
 
-
-def _setting_value(text: str) -> bool | int | float | str:
-    """A recorded setting as ``run`` had it: a bool, an int or a float if it reads as one, else the
-    text."""
-    if text in ("True", "False"):
-        return text == "True"
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
+    Raises :class:`RecordingError` if the file cannot be read, is not an armsim recording, is cut
+    short, or is damaged (Rerun cannot decode it, or a block does not match its digest).
+    """
+    blocks = _read_blocks(Path(path))
+    run = blocks.get("/run")
+    marker = blocks.get("/run/complete")
+    if run is None or marker is None:
+        missing = "run" if run is None else "run/complete"
+        raise RecordingError(f"{path} holds no complete armsim run (no {missing} block)")
+    settings = blocks.get("/run/settings", {})
+    for stamped in (marker, run):
+        found = _texts(stamped, "format", path)
+        if found != [FORMAT]:
+            raise RecordingError(
+                f"{path} is damaged or of another version: it says {', '.join(found)!r}, not {FORMAT!r}"
+            )
+    run_digest = _check(run, f"{path}: the run's values", extra=_prefixed(settings))
+    methods = _texts(run, "methods", path)
+    samples: list[PathSamples] = []
+    digests: list[str] = []
+    for method in methods:
+        found_block = blocks.get(f"/paths/{method}/samples")
+        if found_block is None:
+            raise RecordingError(f"{path} is damaged: the samples of path {method!r} are missing")
+        digests.append(_check(found_block, f"{path}: the samples of path {method!r}"))
+        samples.append(_path_samples(found_block))
+    if _texts(marker, "digest", path) != [_chain(run_digest, digests)]:
+        raise RecordingError(f"{path} is damaged: its blocks do not match its completion marker")
+    values: dict[str, Any] = {
+        "methods": methods,
+        "moves": [float(v) for v in _array(run, "moves", path)],
+        "grid_cost": [float(v) for v in _array(run, "grid_cost", path)],
+        "late": [m for m, late in zip(methods, _array(run, "late", path), strict=True) if late],
+        "deadline_s": float(_array(run, "deadline_s", path)[0]),
+        "recording_id": _texts(run, "recording_id", path)[0],
+        "settings": {key: _python(settings[key]) for key in sorted(settings)},
+    }
+    return samples, values
 
 
 def read_report(path: str | Path) -> tuple[Report, dict[str, Any]]:
     """The report of the run recorded in ``path`` (recomputed from its samples, as ``run`` computed
-    it) and the run's settings."""
+    it) and the run's values (:func:`read_samples`). Raises :class:`RecordingError`."""
     from host.report import Report
 
     samples, run = read_samples(path)
-    methods = [s.method for s in samples]
-    index = {str(m): k for k, m in enumerate(run["methods"])}
 
-    def value(name: str, method: str) -> float | None:
-        v = float(run[name][index[method]])
+    def value(v: float) -> float | None:
         return None if math.isnan(v) else v
 
-    moves = [value("moves", m) for m in methods]
-    return (
-        Report(
-            [summarize(s) for s in samples],
-            [None if m is None else int(m) for m in moves],
-            [value("grid_cost", m) for m in methods],
-            float(run["deadline_s"][0]),
-            [str(m) for m in run.get("late", []) if m],
-        ),
-        run["settings"],
+    moves = [value(v) for v in run["moves"]]
+    report = Report(
+        [summarize(s) for s in samples],
+        [None if m is None else int(m) for m in moves],
+        [value(v) for v in run["grid_cost"]],
+        run["deadline_s"],
+        run["late"],
     )
+    return report, run
+
+
+_WANTED = re.compile(r"^/run(/settings|/complete)?$|^/paths/[^/]+/samples$")
+
+
+def _read_blocks(target: Path) -> dict[str, Block]:
+    """The static blocks of the recording in ``target``, by entity path, as logged."""
+    if not target.is_file():
+        reason = "no such file" if not target.exists() else "not a file"
+        raise RecordingError(f"cannot read {target}: {reason}")
+    try:
+        with target.open("rb"):
+            pass
+    except OSError as exc:
+        raise RecordingError(f"cannot read {target}: {exc.strerror or exc}") from exc
+    _verify(target)
+    blocks: dict[str, Block] = {}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            reader = rr.chunk.RrdReader(str(target))
+            recordings = reader.recordings()
+            if len(recordings) != 1:
+                raise RecordingError(
+                    f"{target} holds {len(recordings)} recordings; an armsim recording holds one"
+                )
+            try:
+                store = reader.store(store=recordings[0])
+            except RuntimeError as exc:
+                if "footer" in str(exc).lower():
+                    raise RecordingError(
+                        f"{target} is cut short: it ends before Rerun's footer (the writer did not finish)"
+                    ) from exc
+                raise
+            for chunk in store.stream().filter(is_static=True):
+                entity = str(chunk.entity_path)
+                if _WANTED.match(entity):
+                    blocks[entity] = _fields(chunk.to_record_batch())
+        except RecordingError:
+            raise
+        except Exception as exc:  # the reader raises several kinds on a bad file
+            raise RecordingError(f"{target} is damaged: {exc}") from exc
+        finally:
+            for warning in caught:  # the SDK's own words, for --debug (-v)
+                log.info("rerun-sdk: %s", warning.message)
+    return blocks
+
+
+def _fields(batch: pa.RecordBatch) -> Block:
+    fields: Block = {}
+    for name in batch.schema.names:
+        if name.startswith("rerun.") or ":" in name:
+            continue
+        column = batch.column(name)
+        if not pa.types.is_list(column.type) or len(column) != 1:
+            continue
+        values = column[0].values
+        kind = column.type.value_type
+        if pa.types.is_null(kind):
+            fields[name] = None
+        elif pa.types.is_string(kind) or pa.types.is_large_string(kind):
+            fields[name] = [str(v) for v in values.to_pylist()]
+        else:
+            fields[name] = np.asarray(values.to_numpy(zero_copy_only=False))
+    return fields
+
+
+def _check(block: Block, what: str, *, extra: Block | None = None) -> str:
+    stored = block.get("digest")
+    values = {name: value for name, value in block.items() if name != "digest"}
+    digest = _digest({**values, **(extra or {})})
+    if not isinstance(stored, list) or stored != [digest]:
+        path, _, thing = what.partition(": ")
+        raise RecordingError(f"{path} is damaged: {thing} do not match their SHA-256 digest")
+    return digest
+
+
+def _texts(block: Block, name: str, path: str | Path) -> list[str]:
+    value = block.get(name)
+    if not isinstance(value, list) or not value:
+        raise RecordingError(f"{path} is damaged: it has no {name!r} text where the recording keeps one")
+    return value
+
+
+def _array(block: Block, name: str, path: str | Path) -> np.ndarray:
+    value = block.get(name)
+    if not isinstance(value, np.ndarray):
+        raise RecordingError(f"{path} is damaged: it has no {name!r} array where the recording keeps one")
+    return value
+
+
+def _path_samples(block: Block) -> PathSamples:
+    kwargs: dict[str, Any] = {"method": _texts(block, "method", "recording")[0]}
+    for name, dtype in _SCALARS.items():
+        value = _array(block, name, "recording")[0]
+        kwargs[name] = int(value) if dtype is np.int64 else float(value)
+    for name in _ARRAYS:
+        shape = tuple(int(v) for v in _array(block, f"{name}__shape", "recording"))
+        kwargs[name] = _array(block, name, "recording").reshape(shape)
+    return PathSamples(**kwargs)
+
+
+def _python(value: Value) -> bool | int | float | str | None:
+    """A recorded setting as the run had it."""
+    if value is None:
+        return None
+    if isinstance(value, list):
+        return value[0]
+    item = value[0]
+    if value.dtype == np.bool_:
+        return bool(item)
+    if np.issubdtype(value.dtype, np.integer):
+        return int(item)
+    return float(item)
+
+
+# --- the rerun CLI: verifying, viewing, serving ---------------------------------------------------
+
+
+def rerun_executable() -> str:
+    """The ``rerun`` command-line program that comes with rerun-sdk (the one its ``rerun`` script
+    runs; ``RERUN_CLI_PATH`` overrides it, as there); raises :class:`RecordingError` if it is missing."""
+    override = os.environ.get("RERUN_CLI_PATH")
+    if override:
+        return override
+    spec = find_spec("rerun_cli")
+    if spec is None or not spec.submodule_search_locations:
+        raise RecordingError("the rerun CLI (package rerun_cli, part of rerun-sdk) is not installed")
+    folder = Path(next(iter(spec.submodule_search_locations)))
+    suffix = ".exe" if sys.platform.startswith("win") else ""
+    candidates = [folder / f"rerun{suffix}"]
+    if sys.platform == "darwin":
+        candidates.insert(0, folder / "Rerun.app" / "Contents" / "MacOS" / "Rerun")
+    for candidate in candidates:
+        if candidate.is_file():
+            return str(candidate)
+    raise RecordingError(f"the rerun CLI is missing from {folder}")
+
+
+def _verify(target: Path) -> None:
+    """``rerun rrd verify``: the file decodes with Rerun's own decoder (in a process of its own: on
+    some damaged input the decoder aborts)."""
+    try:
+        done = subprocess.run(
+            [rerun_executable(), "rrd", "verify", str(target)],
+            capture_output=True,
+            text=True,
+            errors="replace",
+            timeout=VERIFY_TIMEOUT_S,
+            env={**os.environ, "NO_COLOR": "1", "RUST_BACKTRACE": "0"},
+        )
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise RecordingError(f"cannot check {target} with rerun rrd verify: {exc}") from exc
+    output = (done.stderr + done.stdout).strip()
+    if done.returncode != 0:
+        log.info("rerun rrd verify %s (exit %d):\n%s", target, done.returncode, output)
+        raise RecordingError(f"{target} is damaged: Rerun cannot decode it ({_reason(output)})")
+
+
+def _reason(output: str) -> str:
+    """The gist of the rerun CLI's complaint: its first line that says what went wrong."""
+    lines = [line.strip() for line in output.splitlines() if line.strip()]
+    for line in lines:
+        if "panicked" in line:
+            return "its decoder crashed: " + line.split("panicked at", 1)[-1].strip(" :'")[:160]
+    for line in lines:
+        if re.search(r"error|failed|corrupt", line, re.I) and "Troubleshooting" not in line:
+            return line[:200]
+    return lines[0][:200] if lines else "no reason given"
+
+
+def open_viewer(path: str | Path, *, quiet: bool = True) -> subprocess.Popen[bytes]:
+    """Start Rerun's native viewer on ``path`` in the background (its server bound to 127.0.0.1,
+    never every interface); ``quiet`` keeps its log lines off the terminal. Raises
+    :class:`RecordingError` if it cannot be started."""
+    command = [rerun_executable(), "--bind", "127.0.0.1", "--port", "auto", str(path)]
+    try:
+        return subprocess.Popen(
+            command,
+            stdout=subprocess.DEVNULL if quiet else None,
+            stderr=subprocess.DEVNULL if quiet else None,
+            start_new_session=True,  # it outlives this command and ignores its Ctrl-C
+        )
+    except OSError as exc:
+        raise RecordingError(f"cannot start the Rerun viewer: {exc.strerror or exc}") from exc
+
+
+@dataclass
+class Viewer:
+    """Rerun's web viewer serving a recording: ``url`` opens it in a browser; :meth:`wait` until it
+    stops, :meth:`stop` stops it."""
+
+    process: subprocess.Popen[bytes]
+    url: str
+    log_file: IO[bytes] | None
+
+    def wait(self) -> int:
+        """Wait until the server stops; its exit status. Raises :class:`RecordingError` if it failed."""
+        code = self.process.wait()
+        if code not in (0, -2, 130):  # ended by Ctrl-C: what the user asked for
+            raise RecordingError(f"the Rerun web viewer stopped (exit {code}): {self._complaint()}")
+        return code
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        if self.log_file is not None:
+            self.log_file.close()
+
+    def _complaint(self) -> str:
+        if self.log_file is None:
+            return "see its output above"
+        self.log_file.seek(0)
+        text = self.log_file.read().decode(errors="replace")
+        lines = [_ANSI.sub("", line).strip() for line in text.splitlines() if line.strip()]
+        for line in reversed(lines):
+            match = re.match(r"^\S+\s+(ERROR|WARN)\s+\S+?:\s+(.*)$", line)
+            if match:
+                return match.group(2)
+        return lines[-1] if lines else "no reason given"
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+
+
+def serve(
+    path: str | Path,
+    *,
+    web_port: int = 9090,
+    grpc_port: int = 9876,
+    quiet: bool = True,
+    timeout_s: float = 60.0,
+) -> Viewer:
+    """Serve ``path`` with Rerun's web viewer on http://127.0.0.1:``web_port`` (its gRPC server on
+    ``grpc_port``), both bound to 127.0.0.1 only; returns once it accepts connections. ``quiet`` keeps
+    its log lines off the terminal (they are kept for the error if it fails). Raises
+    :class:`RecordingError` if it cannot be started or stops before it listens."""
+    command = [
+        rerun_executable(),
+        "--serve-web",
+        "--bind",
+        "127.0.0.1",
+        "--web-viewer-port",
+        str(web_port),
+        "--port",
+        str(grpc_port),
+        str(path),
+    ]
+    log_file: IO[bytes] | None = tempfile.TemporaryFile() if quiet else None  # noqa: SIM115 - Viewer owns it
+    env = {**os.environ, "RUST_LOG": "warn", "NO_COLOR": "1"} if quiet else None
+    try:
+        process = subprocess.Popen(command, stdout=log_file, stderr=log_file, env=env)
+    except OSError as exc:
+        if log_file is not None:
+            log_file.close()
+        raise RecordingError(f"cannot start the Rerun web viewer: {exc.strerror or exc}") from exc
+    grpc = urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc_port}/proxy", safe="")
+    viewer = Viewer(process, f"http://127.0.0.1:{web_port}/?url={grpc}", log_file)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while not _listening(web_port):
+            if process.poll() is not None:
+                raise RecordingError(f"the Rerun web viewer did not start: {viewer._complaint()}")
+            if time.monotonic() > deadline:
+                raise RecordingError(
+                    f"the Rerun web viewer did not listen on port {web_port} in {timeout_s:g} s"
+                )
+            time.sleep(0.05)
+    except BaseException:
+        viewer.stop()
+        raise
+    return viewer
+
+
+def _listening(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.settimeout(0.2)
+        return sock.connect_ex(("127.0.0.1", port)) == 0

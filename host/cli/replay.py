@@ -1,15 +1,16 @@
-"""``armhost replay``: read a recording back and print the run's summary, recomputed from it."""
+"""``armhost replay``: read a recording back and print the run's summary, recomputed from it; show it
+in Rerun's viewer (``--viewer``) or serve it to a browser (``--serve``)."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import shutil
-import subprocess
-
-from host.errors import HostError
+import logging
+import sys
 
 __all__ = ["add_parser", "run"]
+
+log = logging.getLogger("host.cli")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -18,29 +19,68 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         help="recompute a run's summary from its Rerun recording",
         description=(
             "Read a recording written by 'armhost run --record' with the Rerun SDK's own reader and print "
-            "the per-path summary recomputed from the recorded samples (the same figures run printed)."
+            "the per-path summary recomputed from the recorded samples (the same figures run printed). A "
+            "recording that is cut short or damaged (its samples do not match their digests) is refused."
         ),
     )
     parser.add_argument("file", metavar="FILE.rrd", help="a recording written by armhost run --record")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--viewer", action="store_true", help="also open the Rerun viewer on the file")
+    parser.add_argument(
+        "--serve",
+        action="store_true",
+        help="then serve the file with Rerun's web viewer on 127.0.0.1 (only) until Ctrl-C",
+    )
+    parser.add_argument(
+        "--web-port", type=_port, default=9090, metavar="PORT", help="--serve: the web viewer's port (9090)"
+    )
+    parser.add_argument(
+        "--grpc-port", type=_port, default=9876, metavar="PORT", help="--serve: the data server's port (9876)"
+    )
     parser.set_defaults(func=run)
 
 
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 1 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"a port is 1..65535, got {value}")
+    return value
+
+
 def run(args: argparse.Namespace) -> int:
-    from host.recording import read_report  # rerun-sdk: imported only here
+    from host.recording import open_viewer, read_report, serve  # rerun-sdk: imported only here
     from host.report import paths_table, summary_json
 
-    report, settings = read_report(args.file)
+    report, values = read_report(args.file)
+    settings = values["settings"]
+    log.info("recording %s", values["recording_id"])
     if args.json:
-        print(json.dumps({**summary_json(report), "settings": settings, "file": args.file}))
+        print(
+            json.dumps(
+                {
+                    **summary_json(report),
+                    "settings": settings,
+                    "recording_id": values["recording_id"],
+                    "file": args.file,
+                }
+            )
+        )
     else:
         print(f"{args.file}: " + ", ".join(f"{k} {v}" for k, v in settings.items()))
         print("\n".join(paths_table(report)))
+    quiet = not getattr(args, "debug", False)
     if args.viewer:
-        viewer = shutil.which("rerun")
-        if viewer is None:
-            raise HostError("--viewer: the 'rerun' viewer is not on PATH (it comes with rerun-sdk)")
-        # the viewer also serves gRPC; keep it on loopback (its default is every interface)
-        subprocess.Popen([viewer, "--bind", "127.0.0.1", args.file])
+        open_viewer(args.file, quiet=quiet)
+    if args.serve:
+        viewer = serve(args.file, web_port=args.web_port, grpc_port=args.grpc_port, quiet=quiet)
+        try:
+            # stdout holds one JSON object with --json
+            where = sys.stderr if args.json else sys.stdout
+            print(f"serving {args.file} at {viewer.url} (Ctrl-C to stop)", file=where, flush=True)
+            viewer.wait()
+        finally:
+            viewer.stop()
     return 0
