@@ -77,6 +77,7 @@ __all__ = [
     "RecordingError",
     "Viewer",
     "blueprint",
+    "check_ports",
     "check_viewer",
     "encode",
     "open_viewer",
@@ -977,6 +978,18 @@ def serve(
         viewer.stop()
         raise
     return viewer
+
+
+def check_ports(*ports: int) -> None:
+    """Raise :class:`RecordingError` if one of ``ports`` on 127.0.0.1 is taken: called before the
+    work, so that :func:`serve` after it does not fail for a port in use."""
+    for port in ports:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the servers bind
+            try:
+                sock.bind(("127.0.0.1", port))
+            except OSError as exc:
+                raise RecordingError(f"port {port} on 127.0.0.1 is in use ({exc.strerror or exc})") from None
 
 
 def _listening(port: int) -> bool:

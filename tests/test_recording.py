@@ -385,6 +385,33 @@ def test_a_recording_cut_short_fails_without_sdk_warnings(
     )
 
 
+def test_damaged_files_print_nothing_but_the_error(recording: tuple[Path, str], tmp_path: Path) -> None:
+    """The CLI as a user runs it (RUST_LOG not set): flipped bytes in the sample blocks and files cut
+    short give one ``error:`` line each and nothing of the SDK's (Rust log lines, Python warnings)."""
+    path, _ = recording
+    data = path.read_bytes()
+    files = []
+    for entity, (begin, end) in block_spans(path).items():
+        if entity.endswith("/samples"):
+            for offset in np.linspace(begin + 100, end - 100, 6).astype(int):
+                files.append(flipped(path, tmp_path / f"flipped-{offset}.rrd", int(offset)))
+    for cut in (10, 5000, len(data) // 3):
+        files.append(tmp_path / f"cut-{cut}.rrd")
+        files[-1].write_bytes(data[:-cut])
+    driver = "import sys; from host.cli import main; print([main(['replay', f]) for f in sys.argv[1:]])"
+    done = subprocess.run(
+        [sys.executable, "-c", driver, *map(str, files)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={k: v for k, v in os.environ.items() if k != "RUST_LOG"},
+    )
+    codes = json.loads(done.stdout.splitlines()[-1])
+    assert codes.count(1) >= len(files) - 2, codes  # a flip may land on a byte that carries no value
+    errors = done.stderr.splitlines()
+    assert len(errors) == codes.count(1) and all(line.startswith("error: ") for line in errors), done.stderr
+
+
 def test_debug_shows_what_the_sdk_said(recording: tuple[Path, str], tmp_path: Path) -> None:
     path, _ = recording
     short = tmp_path / "short.rrd"
@@ -560,6 +587,19 @@ def test_replay_serves_the_web_viewer_on_loopback_only(recording: tuple[Path, st
         _, err = server.communicate(timeout=60)
     assert server.returncode == 130 and err == "error: interrupted\n", err
     assert not listeners(web) and not listeners(grpc)
+
+
+def test_serve_refuses_a_port_in_use_before_reading(
+    capsys: pytest.CaptureFixture[str], recording: tuple[Path, str]
+) -> None:
+    path, _ = recording
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        assert main(["replay", str(path), "--serve", "--web-port", str(port)]) == 1
+    out, err = capsys.readouterr()
+    assert out == "" and err == f"error: port {port} on 127.0.0.1 is in use (Address already in use)\n"
 
 
 def test_record_sends_the_run_to_a_viewer(comparison: Comparison, tmp_path: Path) -> None:

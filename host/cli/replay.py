@@ -51,9 +51,14 @@ def _port(text: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from host.recording import open_viewer, read_report, serve  # rerun-sdk: imported only here
+    from host.errors import CliError
+    from host.recording import check_ports, open_viewer, read_report, serve  # rerun-sdk: imported here
     from host.report import paths_table, summary_json
 
+    if args.serve:
+        if args.web_port == args.grpc_port:
+            raise CliError(f"--web-port and --grpc-port: two servers cannot share port {args.web_port}")
+        check_ports(args.web_port, args.grpc_port)
     report, values = read_report(args.file)
     settings = values["settings"]
     log.info("recording %s", values["recording_id"])
