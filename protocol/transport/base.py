@@ -32,6 +32,12 @@ class Transport(ABC):
         self._closed = False
         self.sent = 0
         self.received = 0
+        self.foreign_nodes: set[int] = set()  # node ids of well-formed frames for other nodes seen
+
+    @property
+    def where(self) -> str:
+        """The link in words, for messages (``serial /dev/ttyUSB0``, ``CAN virtual channel x``)."""
+        return type(self).__name__
 
     @abstractmethod
     def _send_raw(self, message: Message) -> None:

@@ -16,6 +16,8 @@ from protocol.transport.base import Transport
 
 __all__ = ["CanTransport", "add_arguments", "from_arguments"]
 
+MAX_FRAMES_PER_READ = 64  # a bus that never falls quiet must not hold a reader in one read forever
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """python-can's usual bus arguments: ``--interface``, ``--channel``, ``--bitrate``, ``--node``."""
@@ -58,6 +60,7 @@ class CanTransport(Transport):
         self.reassembler = CanReassembler(self.seed)
         self._tag = 0
         self.foreign = 0
+        self._where = f"CAN {getattr(bus, 'channel_info', 'bus')}"
 
     @classmethod
     def open(
@@ -79,7 +82,13 @@ class CanTransport(Transport):
             bus = can.Bus(**options)
         except (can.CanError, OSError, ValueError, ImportError) as exc:
             raise TransportError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
-        return cls(bus, node_id, **kwargs)
+        transport = cls(bus, node_id, **kwargs)
+        transport._where = f"CAN {interface}:{channel}"
+        return transport
+
+    @property
+    def where(self) -> str:
+        return self._where
 
     @property
     def stats(self) -> dict[str, int]:
@@ -109,9 +118,14 @@ class CanTransport(Transport):
         out: list[Message] = []
         try:
             frame = self.bus.recv(timeout)
-            while frame is not None:
+            for _ in range(MAX_FRAMES_PER_READ):
+                if frame is None:
+                    break
                 self._take(frame, out)
                 frame = self.bus.recv(0)
+            else:
+                if frame is not None:
+                    self._take(frame, out)
         except can.CanError as exc:
             raise TransportClosedError(f"CAN receive failed: {exc}") from exc
         return out
@@ -128,6 +142,7 @@ class CanTransport(Transport):
         node, message = done
         if node != self.node_id:
             self.foreign += 1
+            self.foreign_nodes.add(node)
             return
         out.append(message)
 

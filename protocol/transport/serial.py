@@ -65,6 +65,11 @@ class SerialTransport(Transport):
         return cls(port, node_id, **kwargs)
 
     @property
+    def where(self) -> str:
+        name = getattr(self.port, "port", None) or getattr(self.port, "slave_path", None)
+        return f"serial {name}" if name else "serial port"
+
+    @property
     def stats(self) -> dict[str, int]:
         d = self.deframer
         return {**super().stats, "bad_frames": d.bad_frames, "dropped_bytes": d.dropped_bytes,
@@ -95,6 +100,7 @@ class SerialTransport(Transport):
         for frame in self.deframer.feed(data):
             if frame.node_id != self.node_id:
                 self.foreign += 1
+                self.foreign_nodes.add(frame.node_id)
                 continue
             try:
                 out.append(decode(frame.msg_id, frame.payload))
