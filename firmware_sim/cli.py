@@ -29,7 +29,6 @@ from firmware_sim.errors import SimConfigError
 from firmware_sim.rig import Pacer, Rig, RigConfig, check_initial_pose
 from protocol.can_mapping import MAX_NODE_ID
 from protocol.errors import ProtocolError
-from protocol.messages import FaultCode
 from protocol.robot import load_robot
 from protocol.session import DeviceConfig
 from protocol.transport.base import Transport
@@ -204,9 +203,8 @@ def serve_command(args: argparse.Namespace) -> int:
 def status(rig: Rig, pacer: Pacer | None, elapsed: float) -> str:
     ep = rig.endpoint
     assert ep is not None
-    faults = [c.name for c in FaultCode if c and ep.faults & (1 << c)]
     line = (
-        f"t={elapsed:7.2f} s tick {rig.tick} {ep.state.name} faults {','.join(faults) or 'none'} "
+        f"t={elapsed:7.2f} s tick {rig.tick} {ep.state.name} faults {ep.faults.names()} "
         f"applied {ep.taken} streams {ep.streams_ended} "
         f"θ=({math.degrees(rig.state[1]):.1f}°, {math.degrees(rig.state[2]):.1f}°)"
     )

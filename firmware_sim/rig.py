@@ -41,6 +41,7 @@ from firmware_sim.hardware import Hardware
 from firmware_sim.motor import Motors
 from firmware_sim.plant import ArmParameters, ArmPlant
 from firmware_sim.sensors import CurrentAdc, Encoders
+from protocol.limits import Limits
 from protocol.messages import (
     ANGLE,
     TORQUE,
@@ -49,6 +50,8 @@ from protocol.messages import (
     AnalyzerReading,
     DeviceState,
     FaultCode,
+    JointAxis,
+    JointInfo,
     Setpoint,
     Telemetry,
 )
@@ -56,9 +59,18 @@ from protocol.robot import Actuator, Robot
 from protocol.session import DeviceConfig, DeviceEndpoint
 from protocol.transport.base import Transport
 
-__all__ = ["Pacer", "Rig", "RigConfig", "TimingStats", "check_initial_pose", "run_realtime"]
+__all__ = [
+    "LOOP_LATENCY_TICKS",
+    "Pacer",
+    "Rig",
+    "RigConfig",
+    "TimingStats",
+    "check_initial_pose",
+    "run_realtime",
+]
 
 HISTOGRAM_BINS = 100_000  # the pacer's lateness histogram: 1 µs bins, up to 100 ms
+LOOP_LATENCY_TICKS = 1  # encoders sampled at a tick's start act through the duties of the next tick
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,13 +139,15 @@ class Rig:
         self.analyzer = PowerAnalyzer(cfg.analyzer)
         self.controller = Controller(self.k)
         self.reference = Reference(self.k)
+        self.limits: Limits = self.k.limits
         self.endpoint = (
             DeviceEndpoint(
                 transport,
                 cfg.device,
-                validate=self._validate,
                 on_accept=self._accept,
                 on_clear=self.reference.hold,
+                joint_info=self.joint_info(),
+                on_end=self._end,
             )
             if transport is not None
             else None
@@ -147,6 +161,7 @@ class Rig:
         self.controller.prime(self.encoders.read(self.state[:3]))
         self.reference.start_at(self.controller.position)
         self.enabled = False
+        self._saturated = 0  # bit j: joint j saturated in a tick since the last telemetry
         self._state_seen = DeviceState.DISABLED
         self._digest = hashlib.sha256()
         self.log_digest = True
@@ -158,8 +173,10 @@ class Rig:
         """One control period: ISR, hardware, main loop."""
         tick = self.tick
         counts = self.encoders.read(self.state[:3])
-        active = self.endpoint is None or self.endpoint.state is not DeviceState.DISABLED
-        duty_q15 = self.controller.isr(counts, self.reference if active and self.enabled else None, tick)
+        active = (self.endpoint is None or self.endpoint.state is not DeviceState.DISABLED) and self.enabled
+        duty_q15 = self.controller.isr(counts, self.reference if active else None, tick)
+        if active:
+            self._saturated |= self.controller.saturated
         if self.log_digest:
             self._digest.update(
                 struct.pack("<I3i3i3i", tick & 0xFFFFFFFF, *counts, *duty_q15, *self.controller.torque)
@@ -220,22 +237,28 @@ class Rig:
         if state is DeviceState.STREAMING:
             ep.take_due(tick)
         if tick % self.config.telemetry_ticks == 0:
-            self._telemetry(tick)
+            self._telemetry()
 
-    def _telemetry(self, tick: int) -> None:
-        assert self.endpoint is not None
+    def telemetry(self) -> Telemetry:
+        """The Telemetry this controller would send now: the firmware's own positions and velocities
+        (what it controls with), the ADC's currents, the last analyzer reading's power, and the
+        joints that saturated since the last one sent."""
         c = self.controller
         amps = self.adc.read(self.motors.sample(self.duty_latched, self.state[3:]).current)
         reading = self.last_reading
-        self.endpoint.transport.send(
-            Telemetry(
-                tick & 0xFFFFFFFF,
-                reading.power_w if reading else math.nan,
-                tuple(p / 2**28 for p in c.position),
-                tuple(v / 2**16 for v in c.velocity),
-                tuple(n * self.adc.per_count for n in amps),
-            )
+        return Telemetry(
+            self.tick & 0xFFFFFFFF,
+            reading.power_w if reading else math.nan,
+            self._saturated,
+            tuple(p / 2**28 for p in c.position),
+            tuple(v / 2**16 for v in c.velocity),
+            tuple(n * self.adc.per_count for n in amps),
         )
+
+    def _telemetry(self) -> None:
+        assert self.endpoint is not None
+        self.endpoint.transport.send(self.telemetry())
+        self._saturated = 0
 
     def _publish(self, reading: Reading) -> None:
         if self.endpoint is None:
@@ -255,15 +278,28 @@ class Rig:
             self.reference.start_at(self.controller.position)
         self.reference.push(_fixed(sp))
 
+    def _end(self, last: Setpoint) -> None:
+        """The stream ran dry after ``last``: take in what is due now (a setpoint accepted after its
+        target tick is applied at once), then decelerate from its velocity and hold."""
+        if not self.reference.holding:
+            self.reference.update(self.tick)
+        self.reference.hold()
+
     def _validate(self, sp: Setpoint) -> FaultCode | None:
+        """The device's limit rule (:mod:`protocol.limits`) for a setpoint, as the wire carries it."""
+        return self.limits.violation(sp)
+
+    def joint_info(self) -> JointInfo:
+        """What this controller announces at a handshake: its three joints in order, their limits,
+        and the position loop's ωn and ζ as the integer gains give them, with its latency."""
         k = self.k
-        _, p, v, _ = _fixed(sp)
-        for j in range(3):
-            if not k.position_min_q28[j] <= p[j] <= k.position_max_q28[j]:
-                return FaultCode.POSITION_LIMIT
-            if abs(v[j]) > k.velocity_limit_q16:  # as the wire carries it: to 1 mrad/s
-                return FaultCode.VELOCITY_LIMIT
-        return None
+        wn = math.sqrt(k.kp_q16 / 2**16)
+        return self.limits.to_joint_info(
+            axes=(JointAxis.BASE_YAW, JointAxis.SHOULDER, JointAxis.ELBOW),
+            natural_frequency=wn,
+            damping=k.kd_q16 / 2**16 / (2 * wn),
+            latency_ticks=LOOP_LATENCY_TICKS,
+        )
 
     # --- direct control (tests, sweeps) ------------------------------------------------------------
 

@@ -45,6 +45,7 @@ class PathSamples:
     velocity: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     current: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     supply_power: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    saturated: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.uint8))  # bit j: joint j
     reading_tick: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     reading_power: np.ndarray = field(default_factory=lambda: np.zeros(0))
     reading_energy: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -135,7 +136,7 @@ def stream(
         elif isinstance(message, AnalyzerReading):
             readings.append(message)
 
-    client.on_message = collect
+    unsubscribe = client.subscribe(collect)
     try:
         # The energy window starts and ends on analyzer updates, so that it spans whole readings
         # and has the same length for paths of the same duration, whatever phase the host comes in
@@ -151,6 +152,7 @@ def stream(
         samples = trajectory.sample(every)
         zero = (0.0, 0.0, 0.0)
         first = client.submitted
+        applied_before = client.applied
         for k in range(len(samples.t)):
             q, qd = samples.q[k], samples.qd[k]
             client.submit(
@@ -173,14 +175,14 @@ def stream(
 
         # stream to the end, then stop well within the watchdog, then keep measuring while it holds
         client.wait_until(reached(end + round(0.01 * rate)), timeout=timeout_s)
-        applied = client.applied - first
         submitted = client.submitted - first
-        client.stop()
+        client.stop()  # the stream has run dry by now (the device holds); this also fences it off
+        applied = client.applied - applied_before  # exact: the STOP's result carries the count
         client.wait_until(reached(window_end + round(0.06 * rate)), timeout=timeout_s)
     except (ProtocolError, OSError) as exc:  # the device or the link, not a bug here
         raise StreamError(f"{method}: streaming failed: {exc}") from exc
     finally:
-        client.on_message = None
+        unsubscribe()
     tq = np.array([m.tick for m in telemetry], dtype=np.int64)
     return PathSamples(
         method=method,
@@ -196,6 +198,7 @@ def stream(
         velocity=np.array([m.velocity for m in telemetry], dtype=np.float64).reshape(-1, 3),
         current=np.array([m.current for m in telemetry], dtype=np.float64).reshape(-1, 3),
         supply_power=np.array([m.supply_power for m in telemetry], dtype=np.float64),
+        saturated=np.array([m.saturated for m in telemetry], dtype=np.uint8),
         reading_tick=np.array([m.tick for m in readings], dtype=np.int64),
         reading_power=np.array([m.power for m in readings], dtype=np.float64),
         reading_energy=np.array([m.energy for m in readings], dtype=np.float64),
@@ -230,13 +233,13 @@ def move_to(
         if isinstance(message, Telemetry):
             where.append(message)
 
-    client.on_message = collect
+    unsubscribe = client.subscribe(collect)
     try:
         client.wait_until(lambda: bool(where), timeout=2.0)
     except (ProtocolError, OSError) as exc:
         raise StreamError(f"no telemetry from the device: {exc}") from exc
     finally:
-        client.on_message = None
+        unsubscribe()
     current = np.array(where[-1].position[1:3])
     if float(np.max(np.abs(current - np.array(target)))) <= tolerance:
         return

@@ -10,11 +10,13 @@ device's node id (0..31), whichever side sends. Three kinds of frame:
   seen since the last latch and commits them only if the latch's CRC — CRC-16/MCRF4XX seeded with
   the schema fingerprint, over the joint records in joint order and then seq and target_tick —
   matches; a lost, stale, reordered or damaged record therefore never reaches the FIFO.
-- **segmented** — a longer message goes in up to 8 frames of the message's own type. Byte 0 is the
-  segment header ``tag:2 | index:3 | last:3`` (tag counts transfers mod 4, index counts segments
-  from 0, last is the index of the final segment); bytes 1.. carry 7 payload bytes each, the final
-  frame only what is left. A transfer is complete when segment ``last`` arrives after 0..last-1 of
-  the same tag in order; anything else discards it.
+- **segmented** — a longer message goes in up to 8 frames of the message's own type, each of 8
+  bytes. Byte 0 is the segment header ``tag:2 | index:3 | last:3`` (tag counts transfers mod 4,
+  index counts segments from 0, last is the index of the final segment); bytes 1..7 carry 7 payload
+  bytes each, the final frame what is left padded with zeros. A transfer is complete when segment
+  ``last`` arrives after 0..last-1 of the same tag in order; anything else discards it. The payload's
+  length is the only valid length of the message that needs ``last + 1`` segments (unique, since
+  every per-joint record is at least 7 bytes); a final frame cut short of 8 bytes is accepted too.
 """
 
 from __future__ import annotations
@@ -27,8 +29,8 @@ from protocol.errors import DecodeError, EncodeError
 from protocol.messages import MAX_JOINTS, REGISTRY, Message, Setpoint, decode
 
 __all__ = [
-    "JOINT_FRAME_BASE", "LATCH_FORMAT", "MAX_NODE_ID", "SEGMENT_DATA", "CanReassembler", "can_id",
-    "frame_kind", "split_id", "to_frames",
+    "JOINT_FRAME_BASE", "LATCH_FORMAT", "MAX_NODE_ID", "MAX_SEGMENTS", "SEGMENT_DATA", "CanReassembler",
+    "can_id", "frame_kind", "payload_sizes", "split_id", "to_frames",
 ]  # fmt: skip
 
 MAX_NODE_ID = 31
@@ -61,7 +63,38 @@ def frame_kind(msg_type: int) -> str:
     return "single" if largest <= 8 else "segmented"
 
 
-_KINDS = {msg_id: frame_kind(msg_id) for msg_id in REGISTRY}
+def payload_sizes(msg_type: int) -> tuple[int, ...]:
+    """Every valid payload length of a registered message id (one per joint count)."""
+    cls = REGISTRY[msg_type]
+    if cls.JOINTS is None:
+        return (cls.HEADER.size,)
+    return tuple(cls.HEADER.size + n * cls.JOINTS.size for n in range(1, MAX_JOINTS + 1))
+
+
+def _segments(size: int) -> int:
+    return max(1, -(-size // SEGMENT_DATA))
+
+
+def _check_registry() -> dict[int, str]:
+    kinds = {}
+    for msg_id, cls in REGISTRY.items():
+        if JOINT_FRAME_BASE <= msg_id < JOINT_FRAME_BASE + MAX_JOINTS:
+            raise ValueError(f"{cls.__name__}: id 0x{msg_id:02x} is a CAN setpoint joint frame type")
+        kinds[msg_id] = frame_kind(msg_id)
+        counts = [_segments(n) for n in payload_sizes(msg_id)]
+        if kinds[msg_id] == "segmented" and (len(set(counts)) != len(counts) or max(counts) > MAX_SEGMENTS):
+            raise ValueError(
+                f"{cls.__name__}: its lengths {payload_sizes(msg_id)} do not map to distinct segment counts"
+            )
+    return kinds
+
+
+_KINDS = _check_registry()
+_SIZE_BY_SEGMENTS = {
+    msg_id: {_segments(n): n for n in payload_sizes(msg_id)}
+    for msg_id, kind in _KINDS.items()
+    if kind == "segmented"
+}
 _JOINT = struct.Struct(Setpoint.JOINTS.format if Setpoint.JOINTS else "<ihh")
 _HEAD = struct.Struct(Setpoint.HEADER.format)
 
@@ -96,6 +129,7 @@ def to_frames(message: Message, node_id: int, seed: int, tag: int = 0) -> list[t
             f"{type(message).__name__}: {len(payload)} bytes need more than {MAX_SEGMENTS} segments"
         )
     arb = can_id(msg_id, node_id)
+    chunks[-1] = chunks[-1].ljust(SEGMENT_DATA, b"\x00")
     return [(arb, bytes((((tag & 3) << 6) | (i << 3) | last,)) + chunk) for i, chunk in enumerate(chunks)]
 
 
@@ -191,4 +225,10 @@ class CanReassembler:
         if index < last:
             return None
         del self._transfers[arb]
-        return decode(frame_type, b"".join(transfer.parts))
+        payload = b"".join(transfer.parts)
+        size = _SIZE_BY_SEGMENTS[frame_type].get(last + 1)
+        if size is None or len(payload) < size:
+            raise DecodeError(f"type 0x{frame_type:02x}: {len(payload)} bytes in {last + 1} segments")
+        if any(payload[size:]):
+            raise DecodeError(f"type 0x{frame_type:02x}: padding after the payload is not zero")
+        return decode(frame_type, payload[:size])

@@ -17,22 +17,13 @@ from collections.abc import Callable
 from typing import Any
 
 from protocol.errors import DecodeError, EncodeError
-from protocol.fixed import _LIMITS, FieldKind, Fixed, Int
+from protocol.fixed import INT_RANGES, Fixed, Int, Kind, wire_kind
 
-__all__ = ["build_codec", "slow_encode", "wire_kind"]
-
-Kind = FieldKind | type[enum.IntEnum] | type[enum.IntFlag]
-
-
-def wire_kind(kind: Kind) -> FieldKind:
-    """The integer wire field behind a kind (enums and flag sets are one unsigned byte)."""
-    if isinstance(kind, Int | Fixed):
-        return kind
-    return Int("B")
+__all__ = ["build_codec", "slow_encode"]
 
 
 def _full_range(kind: Fixed) -> tuple[int, int]:
-    lo, hi = _LIMITS[kind.code]
+    lo, hi = INT_RANGES[kind.code]
     return (lo + 1, hi) if kind.signed else (lo, hi - 1)
 
 
@@ -109,7 +100,7 @@ def build_codec(
             lo, hi = kind.raw_range
             checks.append(f"{lo} <= {k} <= {hi}")
             return f"round({value} * {kind.factor!r})"
-        lo, hi = _LIMITS[wire_kind(kind).code]
+        lo, hi = INT_RANGES[wire_kind(kind).code]
         if _is_enum(kind):
             env[f"_members_{k}"] = frozenset(int(m) for m in kind)  # type: ignore[union-attr]
             checks.append(f"{k} in _members_{k}")

@@ -19,12 +19,12 @@ from pathlib import Path
 from typing import Any
 
 from protocol.can_mapping import JOINT_FRAME_BASE, LATCH_FORMAT, MAX_NODE_ID, can_id, frame_kind, to_frames
-from protocol.codec import wire_kind
 from protocol.crc import crc16_seed
-from protocol.fixed import Fixed, Int
+from protocol.fixed import Fixed, Int, wire_kind
 from protocol.framing import encode_frame
 from protocol.messages import (
     FAULT_TEXT,
+    JOINT_TEXT,
     MAX_JOINTS,
     PROTOCOL_VERSION,
     SCHEMA_FINGERPRINT,
@@ -36,12 +36,17 @@ from protocol.messages import (
     CommandCode,
     DeviceState,
     FaultCode,
+    FaultFlags,
     Heartbeat,
+    JointAxis,
+    JointInfo,
     Layout,
     Message,
     Setpoint,
+    StreamEnd,
     Telemetry,
     message_classes,
+    schema_text,
 )
 
 __all__ = ["DOCUMENT", "SECTIONS", "render", "update"]
@@ -141,17 +146,36 @@ def can_table() -> str:
         kind = frame_kind(cls.ID)
         if kind == "setpoint":
             continue
-        dlc = f"{cls.HEADER.size}" if kind == "single" else "2..8 per segment"
+        dlc = f"{cls.HEADER.size}" if kind == "single" else "8 per segment"
         lines.append(f"| {cls.__name__} ({kind}) | `0x{can_id(cls.ID, 1):03x}` | {dlc} | see its layout |")
     return "\n".join(lines)
 
 
 EXAMPLES: list[tuple[str, Message]] = [
     ("Setpoint, 3 joints", Setpoint(7, 1234, (0.1, 0.2, 0.3), (1.0, -1.0, 0.5), (0.01, 0.02, -0.03))),
-    ("Ack", Ack(8, 40, 7, 25, AckFlags.NONE)),
+    # FIFO depth 32, no fence yet: 8 applied → credit 40; 12 accepted → 4 queued, 28 slots free
+    ("Ack", Ack(12, 40, 8, AckFlags.NONE)),
     ("Command ENABLE", Command(CommandCode.ENABLE, 1)),
-    ("Heartbeat", Heartbeat(1000, DeviceState.STREAMING, 0)),
-    ("Telemetry, 3 joints", Telemetry(2000, 0.25, (0.5, 0.25, -0.5), (1.0, 0.0, -1.0), (0.1, 0.05, 0.0))),
+    ("Heartbeat", Heartbeat(1000, DeviceState.STREAMING, FaultFlags.NONE)),
+    (
+        "Telemetry, 3 joints, joint 1 saturated",
+        Telemetry(2000, 0.25, 0b010, (0.5, 0.25, -0.5), (1.0, 0.0, -1.0), (0.1, 0.05, 0.0)),
+    ),
+    (
+        "JointInfo, 3 joints",
+        JointInfo(
+            0x1234,
+            2.1,
+            0.004,
+            50.265,
+            1.0,
+            1,
+            (JointAxis.BASE_YAW, JointAxis.SHOULDER, JointAxis.ELBOW),
+            (-3.141593, 0.0, -3.141593),
+            (3.141593, 3.141593, 3.141593),
+        ),
+    ),
+    ("StreamEnd", StreamEnd(5000, 99, 100)),
 ]
 
 
@@ -184,9 +208,13 @@ def timing() -> str:
         ("node id", f"{device['node_id']} (0..{MAX_NODE_ID})", "device, DeviceInfo"),
         ("control rate", f"{rate} Hz (1 tick = {1000 / rate:g} ms)", "device, DeviceInfo"),
         ("FIFO depth", f"{device['fifo_depth']} setpoints", "device, DeviceInfo"),
-        ("watchdog timeout", f"{device['watchdog_ticks']} ticks", "device, DeviceInfo"),
-        ("host timeout", f"{device['host_timeout_ticks']} ticks", "device, DeviceInfo"),
-        ("device heartbeat", f"every {device['heartbeat_ticks']} ticks", "device"),
+        ("watchdog: host silent while streaming", f"{device['watchdog_ticks']} ticks", "device, DeviceInfo"),
+        (
+            "host timeout: host silent while enabled",
+            f"{device['host_timeout_ticks']} ticks",
+            "device, DeviceInfo",
+        ),
+        ("device heartbeat (and an Ack, in a session)", f"every {device['heartbeat_ticks']} ticks", "device"),
         ("stream fence (STOP, DISABLE, CLEAR_FAULT)", f"0x{STREAM_FENCE:x} sequence numbers", "device"),
         ("host heartbeat", f"every {host['heartbeat_period'] * 1e3:g} ms", "host"),
         ("retransmit timeout", f"{host['retransmit_timeout'] * 1e3:g} ms", "host"),
@@ -196,6 +224,27 @@ def timing() -> str:
     out = ["| parameter | default | where |", "|---|---|---|"]
     out += [f"| {a} | {b} | {c} |" for a, b, c in rows]
     return "\n".join(out)
+
+
+def joints_table() -> str:
+    return enum_table(JointAxis, lambda m: JOINT_TEXT[JointAxis(m)])
+
+
+def schema() -> str:
+    """The canonical schema text the fingerprint is the CRC-32 of, in full."""
+    text = schema_text()
+    return "\n".join(
+        [
+            f"<details><summary>The schema text ({len(text.encode('utf-8'))} bytes of UTF-8, "
+            f"{text.count(chr(10))} lines; CRC-32 0x{SCHEMA_FINGERPRINT:08x})</summary>",
+            "",
+            "```",
+            text.rstrip("\n"),
+            "```",
+            "",
+            "</details>",
+        ]
+    )
 
 
 def version() -> str:
@@ -211,6 +260,8 @@ SECTIONS: dict[str, Callable[[], str]] = {
     "faults": fault_table,
     "timing": timing,
     "examples": examples,
+    "joints": joints_table,
+    "schema": schema,
 }
 
 _BLOCK = re.compile(r"(<!-- BEGIN GENERATED: (\w+) -->\n)(.*?)(<!-- END GENERATED -->)", re.S)

@@ -8,21 +8,24 @@ reject it with :class:`~protocol.errors.DecodeError`. ±inf saturate like any la
 
 from __future__ import annotations
 
+import enum
 import math
 import struct
 from dataclasses import dataclass
+from typing import Any
 
 from protocol.errors import DecodeError, EncodeError
 
-__all__ = ["FieldKind", "Fixed", "Int"]
+__all__ = ["INT_RANGES", "FieldKind", "Fixed", "Int", "Kind", "Layout", "wire_kind"]
 
 _EXACT = 2**50
-_LIMITS = {
+INT_RANGES: dict[str, tuple[int, int]] = {
     "b": (-(2**7), 2**7 - 1), "B": (0, 2**8 - 1),
     "h": (-(2**15), 2**15 - 1), "H": (0, 2**16 - 1),
     "i": (-(2**31), 2**31 - 1), "I": (0, 2**32 - 1),
     "q": (-(2**63), 2**63 - 1), "Q": (0, 2**64 - 1),
 }  # fmt: skip
+"""The integer range of every ``struct`` code a field may use: ``code → (lowest, highest)``."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,7 +44,7 @@ class Int:
         return self.code.islower()
 
     def check(self, name: str, value: int) -> int:
-        lo, hi = _LIMITS[self.code]
+        lo, hi = INT_RANGES[self.code]
         if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
             raise EncodeError(f"{name}: {value!r} is not an integer in [{lo}, {hi}]")
         return value
@@ -57,7 +60,7 @@ class Fixed:
     nullable: bool = False
 
     def __post_init__(self) -> None:
-        if self.code not in _LIMITS or not (self.scale > 0 and math.isfinite(self.scale)):
+        if self.code not in INT_RANGES or not (self.scale > 0 and math.isfinite(self.scale)):
             raise ValueError(f"bad fixed-point field {self.code!r} × {self.scale!r}")
 
     @property
@@ -78,7 +81,7 @@ class Fixed:
     @property
     def sentinel(self) -> int:
         """The reserved raw value NaN encodes to."""
-        lo, hi = _LIMITS[self.code]
+        lo, hi = INT_RANGES[self.code]
         return lo if self.signed else hi
 
     @property
@@ -86,7 +89,7 @@ class Fixed:
         """The raw values a finite number encodes to. 64-bit fields stop at ±2⁵⁰: ``raw / factor``
         and back is exact only while the rounding error of a double (≈ raw × 2⁻⁵²) stays below half
         a count, so that every raw value decodes and encodes back to itself."""
-        lo, hi = _LIMITS[self.code]
+        lo, hi = INT_RANGES[self.code]
         lo, hi = (lo + 1, hi) if self.signed else (lo, hi - 1)
         return max(lo, -_EXACT), min(hi, _EXACT)
 
@@ -119,3 +122,43 @@ class Fixed:
 
 
 FieldKind = Int | Fixed
+
+
+Kind = FieldKind | type[enum.IntEnum] | type[enum.IntFlag]
+"""What a layout's field may be: a plain or fixed-point integer, an enum or a flag set."""
+
+
+def wire_kind(kind: Kind) -> FieldKind:
+    """The integer wire field behind a kind. An enum is one unsigned byte; a flag set is the narrowest
+    unsigned integer that holds all its bits (u8, u16 or u32)."""
+    if isinstance(kind, Int | Fixed):
+        return kind
+    if issubclass(kind, enum.IntFlag):
+        mask = 0
+        for member in kind:
+            mask |= int(member)
+        return Int("B" if mask <= 0xFF else "H" if mask <= 0xFFFF else "I")
+    return Int("B")
+
+
+@dataclass(frozen=True, slots=True)
+class Layout:
+    """An ordered list of (field name, kind): one little-endian ``struct`` record."""
+
+    items: tuple[tuple[str, Kind], ...]
+
+    @classmethod
+    def of(cls, *items: tuple[str, Any]) -> Layout:
+        return cls(tuple(items))
+
+    @property
+    def format(self) -> str:
+        return "<" + "".join(wire_kind(k).code for _, k in self.items)
+
+    @property
+    def size(self) -> int:
+        return struct.calcsize(self.format)
+
+    def raw_max(self, name: str) -> int:
+        """The largest raw integer the field ``name`` carries on the wire."""
+        return INT_RANGES[wire_kind(dict(self.items)[name]).code][1]

@@ -11,23 +11,35 @@ The registry (:data:`REGISTRY`, filled by :func:`register`) raises on a duplicat
 from __future__ import annotations
 
 import enum
-import struct
 import zlib
 from dataclasses import dataclass, fields
-from typing import Any, ClassVar, TypeVar
+from typing import ClassVar, TypeVar
 
-from protocol.codec import build_codec, wire_kind
+from protocol.codec import build_codec
 from protocol.errors import UnknownMessageError
-from protocol.fixed import _LIMITS, FieldKind, Fixed, Int
+from protocol.fixed import Fixed, Int, Layout, wire_kind
 
 __all__ = [
+    "ANGLE",
+    "CURRENT",
+    "DAMPING",
+    "ENERGY",
+    "FAULT_TEXT",
     "HANDSHAKE_IDS",
+    "JOINT_TEXT",
+    "LATCHED",
     "MAX_JOINTS",
+    "NATURAL_FREQUENCY",
+    "POWER",
+    "POWER_RANGE",
     "PROTOCOL_VERSION",
     "REGISTRY",
     "SCHEMA_FINGERPRINT",
     "STATE_TEXT",
     "STREAM_FENCE",
+    "TICK",
+    "TORQUE",
+    "VELOCITY",
     "Ack",
     "AckFlags",
     "AnalyzerFlags",
@@ -39,16 +51,21 @@ __all__ = [
     "DeviceInfo",
     "DeviceState",
     "FaultCode",
+    "FaultFlags",
     "FaultReport",
     "Heartbeat",
     "Hello",
     "HostHeartbeat",
+    "JointAxis",
+    "JointInfo",
     "Layout",
     "Message",
     "Reject",
     "Setpoint",
+    "StreamEnd",
     "Telemetry",
     "decode",
+    "message_classes",
     "register",
     "schema_text",
 ]  # fmt: skip
@@ -69,6 +86,10 @@ CURRENT = Fixed("h", 1e-4, "A")
 POWER = Fixed("i", 1e-6, "W", nullable=True)
 ENERGY = Fixed("q", 1e-6, "J", nullable=True)
 POWER_RANGE = Fixed("I", 1e-6, "W")
+# The position loop: natural frequency in mrad/s (uint32: any loop a control rate up to 20 kHz allows)
+# and the dimensionless damping ratio in thousandths; "no value" = the device does not state them.
+NATURAL_FREQUENCY = Fixed("I", 1e-3, "rad/s", nullable=True)
+DAMPING = Fixed("H", 1e-3, "1", nullable=True)
 
 U8, U16, U32 = Int("B"), Int("H"), Int("I")
 TICK = Int("I", "tick")
@@ -92,6 +113,23 @@ STATE_TEXT: dict[DeviceState, str] = {
 }
 
 
+class JointAxis(enum.IntEnum):
+    """Which joint of the arm a per-joint record is about (docs/PROTOCOL.md, "Joints")."""
+
+    BASE_YAW = 0
+    SHOULDER = 1
+    ELBOW = 2
+    OTHER = 3
+
+
+JOINT_TEXT: dict[JointAxis, str] = {
+    JointAxis.BASE_YAW: "θ0, the whole arm about the vertical axis",
+    JointAxis.SHOULDER: "θ1, link 1 from the horizontal (90° points it straight up)",
+    JointAxis.ELBOW: "θ2, link 2 relative to link 1 (0° extends it, ±180° folds it back)",
+    JointAxis.OTHER: "a joint this arm does not have (a fourth joint of another device)",
+}
+
+
 class CommandCode(enum.IntEnum):
     ENABLE = 1  # DISABLED → HOLDING (refused while a fault is latched)
     DISABLE = 2  # any → DISABLED; drops the FIFO
@@ -108,8 +146,8 @@ class FaultCode(enum.IntEnum):
     """Device faults. Latched faults hold the arm and refuse setpoints until ClearFault."""
 
     NONE = 0
-    WATCHDOG = 1  # setpoints stopped while streaming
-    HOST_LOST = 2  # no heartbeat from the host within its timeout
+    WATCHDOG = 1  # a host silent while streaming
+    HOST_LOST = 2  # no message from the host within its timeout
     FIFO_OVERFLOW = 3  # the host sent beyond its credit
     POSITION_LIMIT = 4  # a setpoint beyond the joint limits
     VELOCITY_LIMIT = 5  # a setpoint beyond the velocity limit
@@ -122,8 +160,8 @@ class FaultCode(enum.IntEnum):
 
 FAULT_TEXT: dict[FaultCode, str] = {
     FaultCode.NONE: "no fault",
-    FaultCode.WATCHDOG: "setpoint stream stopped: watchdog expired, decelerated and holding",
-    FaultCode.HOST_LOST: "host heartbeat lost",
+    FaultCode.WATCHDOG: "watchdog: the host fell silent while streaming; decelerated and holding",
+    FaultCode.HOST_LOST: "host lost: no message from the host within its timeout",
     FaultCode.FIFO_OVERFLOW: "setpoint FIFO overflow: host exceeded its credit",
     FaultCode.POSITION_LIMIT: "setpoint beyond a joint position limit",
     FaultCode.VELOCITY_LIMIT: "setpoint beyond the joint velocity limit",
@@ -133,6 +171,47 @@ FAULT_TEXT: dict[FaultCode, str] = {
     FaultCode.FOLLOWING_ERROR: "tracking error beyond the following-error window",
     FaultCode.NOT_ENABLED: "setpoint refused: the device is not enabled",
 }
+
+LATCHED = tuple(c for c in FaultCode if c not in (FaultCode.NONE, FaultCode.NOT_ENABLED))
+"""The codes that latch (every one but NONE and NOT_ENABLED), in code order."""
+
+
+class FaultFlags(enum.IntFlag):
+    """The latched faults as a bit set: bit k set = :class:`FaultCode` k latched (``DeviceInfo.faults``,
+    ``Heartbeat.faults``). The one place fault bits are read: :meth:`codes`, :meth:`text`."""
+
+    NONE = 0
+    WATCHDOG = 1 << FaultCode.WATCHDOG
+    HOST_LOST = 1 << FaultCode.HOST_LOST
+    FIFO_OVERFLOW = 1 << FaultCode.FIFO_OVERFLOW
+    POSITION_LIMIT = 1 << FaultCode.POSITION_LIMIT
+    VELOCITY_LIMIT = 1 << FaultCode.VELOCITY_LIMIT
+    BAD_SETPOINT = 1 << FaultCode.BAD_SETPOINT
+    OVERCURRENT = 1 << FaultCode.OVERCURRENT
+    SUPPLY = 1 << FaultCode.SUPPLY
+    FOLLOWING_ERROR = 1 << FaultCode.FOLLOWING_ERROR
+
+    @classmethod
+    def of(cls, *codes: FaultCode) -> FaultFlags:
+        """The bit set of ``codes``; raises ValueError for a code that never latches."""
+        flags = cls.NONE
+        for code in codes:
+            if code not in LATCHED:
+                raise ValueError(f"{code!r} is not a latched fault")
+            flags |= cls(1 << code)
+        return flags
+
+    def codes(self) -> list[FaultCode]:
+        """The latched fault codes, lowest first."""
+        return [c for c in LATCHED if self & (1 << c)]
+
+    def text(self) -> str:
+        """What is latched, in words: ``"no fault"`` or the faults' texts joined by "; "."""
+        return "; ".join(FAULT_TEXT[c] for c in self.codes()) or FAULT_TEXT[FaultCode.NONE]
+
+    def names(self) -> str:
+        """The latched faults' names joined by commas, or ``"none"`` (status lines)."""
+        return ",".join(c.name for c in self.codes()) or "none"
 
 
 class AckFlags(enum.IntFlag):
@@ -145,29 +224,6 @@ class AnalyzerFlags(enum.IntFlag):
     NONE = 0
     OVER_RANGE = 1  # the input exceeded the range during the interval (the WT3000's -OL-)
     AUTO_RANGE = 2  # the analyzer is auto-ranging
-
-
-@dataclass(frozen=True, slots=True)
-class Layout:
-    """An ordered list of (field name, kind): one ``struct`` record."""
-
-    items: tuple[tuple[str, FieldKind | type[enum.IntEnum] | type[enum.IntFlag]], ...]
-
-    @classmethod
-    def of(cls, *items: tuple[str, Any]) -> Layout:
-        return cls(tuple(items))
-
-    @property
-    def format(self) -> str:
-        return "<" + "".join(wire_kind(k).code for _, k in self.items)
-
-    @property
-    def size(self) -> int:
-        return struct.calcsize(self.format)
-
-    def raw_max(self, name: str) -> int:
-        """The largest raw integer the field ``name`` carries on the wire."""
-        return _LIMITS[wire_kind(dict(self.items)[name]).code][1]
 
 
 M = TypeVar("M", bound="Message")
@@ -236,12 +292,16 @@ def decode(msg_id: int, payload: bytes) -> Message:
 @register
 @dataclass(frozen=True, slots=True)
 class Hello(Message):
-    """Host → device, opens a session. The device answers with :class:`DeviceInfo`."""
+    """Host → device, opens a session. The device answers with :class:`DeviceInfo` and, if the
+    version and fingerprint match its own, :class:`JointInfo`.
+
+    ``session`` is the host's choice (any number; a device after power-up has none, so its first
+    compatible Hello always opens one). A repeated Hello of the current session is answered again
+    without resetting it.
+    """
 
     ID: ClassVar[int] = 0x01
     DIRECTION: ClassVar[str] = "host→device"
-    # <B I H   protocol_version, schema_fingerprint, session (chosen by the host; a repeated Hello of
-    #          the current session is answered again without resetting it)
     HEADER: ClassVar[Layout] = Layout.of(
         ("protocol_version", U8), ("schema_fingerprint", U32), ("session", U16)
     )
@@ -254,12 +314,14 @@ class Hello(Message):
 @dataclass(frozen=True, slots=True)
 class DeviceInfo(Message):
     """Device → host, the answer to :class:`Hello`: who the device is, the session's parameters and
-    its state, including faults latched before this session (bit k = FaultCode k)."""
+    its state, including faults latched before this session.
+
+    ``session`` echoes the Hello's; ``joint_count`` is the number of joint records every per-joint
+    message carries; ``faults`` has bit k set for each latched :class:`FaultCode` k.
+    """
 
     ID: ClassVar[int] = 0x02
     DIRECTION: ClassVar[str] = "device→host"
-    # <B I H B H H B H H B H   version, fingerprint, session (echoed), node, FIFO depth, control rate,
-    #                          joints, watchdog timeout, host timeout, state, fault bits
     HEADER: ClassVar[Layout] = Layout.of(
         ("protocol_version", U8),
         ("schema_fingerprint", U32),
@@ -271,7 +333,7 @@ class DeviceInfo(Message):
         ("watchdog_ticks", Int("H", "tick")),
         ("host_timeout_ticks", Int("H", "tick")),
         ("state", DeviceState),
-        ("faults", U16),
+        ("faults", FaultFlags),
     )
     protocol_version: int
     schema_fingerprint: int
@@ -283,12 +345,51 @@ class DeviceInfo(Message):
     watchdog_ticks: int
     host_timeout_ticks: int
     state: DeviceState
-    faults: int
+    faults: FaultFlags
 
 
 HANDSHAKE_IDS = frozenset({Hello.ID, DeviceInfo.ID})
 """Hello and DeviceInfo: their layouts never change within a protocol version, and their serial CRC
 uses the standard seed, so that peers built from different schemas can still tell each other so."""
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class JointInfo(Message):
+    """Device → host, sent after :class:`DeviceInfo` whenever a compatible Hello is answered: the
+    joints the device drives, their limits, and its position loop.
+
+    One record per joint, in the order every per-joint message uses: ``axis`` says which joint it
+    is; ``position_min`` … ``position_max`` is the range a setpoint may command (inclusive, in
+    whole wire counts), and the device also accepts ``position_tolerance`` beyond either end, which
+    covers every position it reports while holding at a limit; ``velocity_limit`` bounds every
+    joint's setpoint velocity (inclusive). ``natural_frequency`` ωn and ``damping`` ζ are those of
+    the position loop's error dynamics ë + 2ζωn ė + ωn² e = 0, and ``latency_ticks`` the delay from
+    sampling the encoders to the output that acts on it. ``session`` echoes the Hello's.
+    """
+
+    ID: ClassVar[int] = 0x05
+    DIRECTION: ClassVar[str] = "device→host"
+    HEADER: ClassVar[Layout] = Layout.of(
+        ("session", U16),
+        ("velocity_limit", VELOCITY),
+        ("position_tolerance", ANGLE),
+        ("natural_frequency", NATURAL_FREQUENCY),
+        ("damping", DAMPING),
+        ("latency_ticks", Int("B", "tick")),
+    )
+    JOINTS: ClassVar[Layout | None] = Layout.of(
+        ("axis", JointAxis), ("position_min", ANGLE), ("position_max", ANGLE)
+    )
+    session: int
+    velocity_limit: float
+    position_tolerance: float
+    natural_frequency: float
+    damping: float
+    latency_ticks: int
+    axis: tuple[JointAxis, ...]
+    position_min: tuple[float, ...]
+    position_max: tuple[float, ...]
 
 
 @register
@@ -303,7 +404,6 @@ class Command(Message):
 
     ID: ClassVar[int] = 0x03
     DIRECTION: ClassVar[str] = "host→device"
-    # <B B   command code, command seq
     HEADER: ClassVar[Layout] = Layout.of(("code", CommandCode), ("seq", U8))
     code: CommandCode
     seq: int
@@ -312,26 +412,27 @@ class Command(Message):
 @register
 @dataclass(frozen=True, slots=True)
 class CommandResult(Message):
-    """Device → host: the outcome of a :class:`Command`, the state it left, and the setpoint
-    sequence number the device expects next (after STOP, DISABLE and CLEAR_FAULT it has moved on by
-    the stream fence of §7, so that setpoints still in flight from the ended stream are recognised
-    as stale)."""
+    """Device → host: the outcome of a :class:`Command`, the state it left, the setpoint sequence
+    number the device expects next (after STOP, DISABLE and CLEAR_FAULT it has moved on by the
+    stream fence, so that setpoints still in flight from the ended stream are recognised as stale)
+    and ``applied``, the setpoints applied in this session so far (mod 2¹⁶), as in :class:`Ack`."""
 
     ID: ClassVar[int] = 0x04
     DIRECTION: ClassVar[str] = "device→host"
-    # <B B B B H   command code, command seq, status, device state, next setpoint seq
     HEADER: ClassVar[Layout] = Layout.of(
         ("code", CommandCode),
         ("seq", U8),
         ("status", CommandStatus),
         ("state", DeviceState),
         ("next_seq", SEQ),
+        ("applied", U16),
     )
     code: CommandCode
     seq: int
     status: CommandStatus
     state: DeviceState
     next_seq: int
+    applied: int
 
 
 @register
@@ -339,13 +440,13 @@ class CommandResult(Message):
 class Setpoint(Message):
     """Host → device: where every joint must be at ``target_tick``, with feed-forwards.
 
-    Per joint: position (1 µrad), velocity feed-forward (1 mrad/s), torque feed-forward (10 µN·m).
+    Per joint: position (1 µrad), velocity feed-forward (1 mrad/s) and a torque (10 µN·m) added to
+    what the device's own model computes (inertia, Coriolis, gravity): 0 leaves the model alone.
     Over CAN a setpoint travels as one frame per joint plus a latch frame (docs/PROTOCOL.md).
     """
 
     ID: ClassVar[int] = 0x10
     DIRECTION: ClassVar[str] = "host→device"
-    # <H I   seq, target_tick       then per joint: <i h h   position, velocity, torque
     HEADER: ClassVar[Layout] = Layout.of(("seq", SEQ), ("target_tick", TICK))
     JOINTS: ClassVar[Layout | None] = Layout.of(
         ("position", ANGLE), ("velocity", VELOCITY), ("torque", TORQUE)
@@ -360,35 +461,35 @@ class Setpoint(Message):
 @register
 @dataclass(frozen=True, slots=True)
 class Ack(Message):
-    """Device → host: flow control and delivery state, sent for every setpoint received.
+    """Device → host: flow control and delivery, after every service of the link in which
+    setpoints arrived or were applied.
 
     ``next_seq``: every setpoint before it has been accepted, in order. ``credit_limit``: the host may
-    send sequence numbers up to, not including, this one (applied count + FIFO depth, mod 2¹⁶; it
-    never decreases, so a stale ack is harmless). ``last_applied``: the last setpoint the control
-    loop has taken from the FIFO (meaningful once ``applied`` is non-zero).
+    send sequence numbers up to, not including, this one (setpoints retired + FIFO depth, mod 2¹⁶;
+    it never decreases, so a stale ack is harmless); ``credit_limit − next_seq`` (mod 2¹⁶) is the
+    FIFO's free slots. ``applied``: the setpoints the control loop has applied (taken from the FIFO
+    at their target tick) since the handshake, mod 2¹⁶.
     """
 
     ID: ClassVar[int] = 0x11
     DIRECTION: ClassVar[str] = "device→host"
-    # <H H H B B   next_seq, credit_limit, last_applied, free slots, flags
     HEADER: ClassVar[Layout] = Layout.of(
-        ("next_seq", SEQ), ("credit_limit", SEQ), ("last_applied", SEQ), ("free", U8), ("flags", AckFlags)
+        ("next_seq", SEQ), ("credit_limit", SEQ), ("applied", U16), ("flags", AckFlags)
     )
     next_seq: int
     credit_limit: int
-    last_applied: int
-    free: int
+    applied: int
     flags: AckFlags
 
 
 @register
 @dataclass(frozen=True, slots=True)
 class Reject(Message):
-    """Device → host: a setpoint refused with a reason (it is never applied, and a fault latches)."""
+    """Device → host: a setpoint refused with a reason; it is never applied. Whether a fault
+    latches depends on the reason (docs/PROTOCOL.md, "Refusals")."""
 
     ID: ClassVar[int] = 0x12
     DIRECTION: ClassVar[str] = "device→host"
-    # <H B   seq, reason
     HEADER: ClassVar[Layout] = Layout.of(("seq", SEQ), ("reason", FaultCode))
     seq: int
     reason: FaultCode
@@ -397,21 +498,22 @@ class Reject(Message):
 @register
 @dataclass(frozen=True, slots=True)
 class Heartbeat(Message):
-    """Device → host every heartbeat period: tick, state and latched faults (bit k = FaultCode k)."""
+    """Device → host every heartbeat period, whether or not a session is open: tick, state and
+    latched faults (bit k = FaultCode k)."""
 
     ID: ClassVar[int] = 0x13
     DIRECTION: ClassVar[str] = "device→host"
-    # <I B H   tick, state, fault bits
-    HEADER: ClassVar[Layout] = Layout.of(("tick", TICK), ("state", DeviceState), ("faults", U16))
+    HEADER: ClassVar[Layout] = Layout.of(("tick", TICK), ("state", DeviceState), ("faults", FaultFlags))
     tick: int
     state: DeviceState
-    faults: int
+    faults: FaultFlags
 
 
 @register
 @dataclass(frozen=True, slots=True)
 class HostHeartbeat(Message):
-    """Host → device every heartbeat period; its absence for ``host_timeout_ticks`` is HOST_LOST.
+    """Host → device every heartbeat period; ``count`` numbers them. Any message from the host
+    resets the watchdog and the host timeout.
 
     A message of its own, not the device's Heartbeat with a role field: on CAN two nodes must never
     send the same identifier.
@@ -419,7 +521,6 @@ class HostHeartbeat(Message):
 
     ID: ClassVar[int] = 0x17
     DIRECTION: ClassVar[str] = "host→device"
-    # <I   count of heartbeats the host has sent
     HEADER: ClassVar[Layout] = Layout.of(("count", U32))
     count: int
 
@@ -427,11 +528,15 @@ class HostHeartbeat(Message):
 @register
 @dataclass(frozen=True, slots=True)
 class FaultReport(Message):
-    """Device → host: a fault was latched (or, with ``active`` false, cleared)."""
+    """Device → host: a fault was latched (``active`` 1) or cleared (``active`` 0).
+
+    ``detail``: for a refused setpoint (FIFO_OVERFLOW, POSITION_LIMIT, VELOCITY_LIMIT, BAD_SETPOINT)
+    its sequence number; for WATCHDOG and HOST_LOST the ticks the host had been silent (saturated
+    at 65535); otherwise 0. A fault reported again at a handshake carries the detail it latched with.
+    """
 
     ID: ClassVar[int] = 0x14
     DIRECTION: ClassVar[str] = "device→host"
-    # <I B B H   tick, code, active, detail (e.g. the offending sequence number)
     HEADER: ClassVar[Layout] = Layout.of(("tick", TICK), ("code", FaultCode), ("active", U8), ("detail", U16))
     tick: int
     code: FaultCode
@@ -442,20 +547,21 @@ class FaultReport(Message):
 @register
 @dataclass(frozen=True, slots=True)
 class Telemetry(Message):
-    """Device → host at the telemetry rate: measured state and supply power.
+    """Device → host at the telemetry rate: measured state, supply power and actuator saturation.
 
-    Per joint: position (1 µrad), velocity (1 mrad/s), motor current (0.1 mA).
+    Per joint: position (1 µrad), velocity (1 mrad/s), motor current (0.1 mA). ``saturated``: bit j
+    set if joint j hit its current or duty limit in any control tick since the previous Telemetry.
     """
 
     ID: ClassVar[int] = 0x15
     DIRECTION: ClassVar[str] = "device→host"
-    # <I i   tick, supply_power        then per joint: <i h h   position, velocity, current
-    HEADER: ClassVar[Layout] = Layout.of(("tick", TICK), ("supply_power", POWER))
+    HEADER: ClassVar[Layout] = Layout.of(("tick", TICK), ("supply_power", POWER), ("saturated", U8))
     JOINTS: ClassVar[Layout | None] = Layout.of(
         ("position", ANGLE), ("velocity", VELOCITY), ("current", CURRENT)
     )
     tick: int
     supply_power: float
+    saturated: int
     position: tuple[float, ...]
     velocity: tuple[float, ...]
     current: tuple[float, ...]
@@ -472,7 +578,6 @@ class AnalyzerReading(Message):
 
     ID: ClassVar[int] = 0x16
     DIRECTION: ClassVar[str] = "device→host"
-    # <I i q I B   tick, power, energy, power range, flags
     HEADER: ClassVar[Layout] = Layout.of(
         ("tick", TICK),
         ("power", POWER),
@@ -487,8 +592,37 @@ class AnalyzerReading(Message):
     flags: AnalyzerFlags
 
 
+@register
+@dataclass(frozen=True, slots=True)
+class StreamEnd(Message):
+    """Device → host: the stream ran dry and the device ended it itself (no fault).
+
+    At ``tick`` the device applied the last setpoint in its FIFO, ``last_seq``, with nothing queued
+    behind it; it went to HOLDING, decelerating from that setpoint's velocity and holding where it
+    comes to rest: that setpoint's position when it was at rest. ``applied`` is as in :class:`Ack`.
+    A setpoint that arrives later starts a new stream (the sequence goes on; no fence).
+    """
+
+    ID: ClassVar[int] = 0x1C
+    DIRECTION: ClassVar[str] = "device→host"
+    HEADER: ClassVar[Layout] = Layout.of(("tick", TICK), ("last_seq", SEQ), ("applied", U16))
+    tick: int
+    last_seq: int
+    applied: int
+
+
 def schema_text() -> str:
-    """The canonical description of every message, the input of :data:`SCHEMA_FINGERPRINT`."""
+    """The canonical description of every message, the input of :data:`SCHEMA_FINGERPRINT`.
+
+    The first line names the protocol version and the most joints a message carries; then one line
+    per field, by message id, header fields before the joint record, each in layout order::
+
+        <id, 2 hex digits> <message> <header|joint> <field> <struct code> <meaning>
+
+    where the meaning is ``<scale as Python's repr> <unit>`` for a fixed-point field (``nullable``
+    appended if it may carry "no value"), ``int`` for a plain integer, and for an enum or a flag set
+    its name and members, ``Name(NAME=value,…)``. Lines end with ``\\n``, the text is UTF-8.
+    """
     lines = [f"armsim protocol {PROTOCOL_VERSION} max_joints={MAX_JOINTS}"]
     for msg_id in sorted(REGISTRY):
         cls = REGISTRY[msg_id]
@@ -497,12 +631,14 @@ def schema_text() -> str:
                 continue
             for name, kind in layout.items:
                 wire = wire_kind(kind)
-                scale = (
-                    f"{kind.scale!r} {kind.unit}"
-                    if isinstance(kind, Fixed)
-                    else getattr(kind, "__name__", "int")
-                )
-                lines.append(f"{msg_id:02x} {cls.__name__} {part} {name} {wire.code} {scale}")
+                if isinstance(kind, Fixed):
+                    meaning = f"{kind.scale!r} {kind.unit}" + (" nullable" if kind.nullable else "")
+                elif isinstance(kind, Int):
+                    meaning = "int"
+                else:
+                    members = ",".join(f"{m.name}={int(m)}" for m in kind)
+                    meaning = f"{kind.__name__}({members})"
+                lines.append(f"{msg_id:02x} {cls.__name__} {part} {name} {wire.code} {meaning}")
     return "\n".join(lines) + "\n"
 
 

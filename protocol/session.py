@@ -7,14 +7,14 @@ expected, so every accepted setpoint is accepted once and in order; a gap is dro
 acknowledged and sends it again from the first unacknowledged one (go-back-N) when acks stop
 advancing or report a gap.
 
-Flow control: the device's ``credit_limit`` = setpoints applied + FIFO depth (mod 2¹⁶). The host
+Flow control: the device's ``credit_limit`` = setpoints retired + FIFO depth (mod 2¹⁶). The host
 never sends a sequence number at or beyond it, so the FIFO cannot overflow; since the limit never
 decreases, a late or reordered ack is harmless.
 
-Watchdog: while streaming, if ``watchdog_ticks`` pass after both the last setpoint received and
-the target tick of the last one accepted, the device latches ``FaultCode.WATCHDOG``, decelerates
-and holds against gravity, and refuses setpoints until ``ClearFault``. Silence from the host (no
-message at all) for ``host_timeout_ticks`` while enabled latches ``FaultCode.HOST_LOST``.
+End of stream: when the device applies the last setpoint in its FIFO with nothing queued behind
+it, the stream has run dry: it goes to HOLDING at that setpoint and says so (:class:`StreamEnd`),
+no fault. Watchdog: while streaming, ``watchdog_ticks`` without any message from the host latches
+``FaultCode.WATCHDOG``; while enabled, ``host_timeout_ticks`` of silence latches ``HOST_LOST``.
 
 The device endpoint reads no clock: it runs on the firmware's integer ticks, passed in. The host
 client's clock is a constructor parameter (``time.monotonic`` by default).
@@ -29,9 +29,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from protocol.can_mapping import MAX_NODE_ID
-from protocol.errors import DeviceFaultError, SchemaMismatchError, TransportTimeoutError
+from protocol.errors import DeviceFaultError, SchemaMismatchError, SessionError, TransportTimeoutError
+from protocol.limits import Limits
 from protocol.messages import (
     FAULT_TEXT,
+    LATCHED,
     MAX_JOINTS,
     PROTOCOL_VERSION,
     STREAM_FENCE,
@@ -44,20 +46,28 @@ from protocol.messages import (
     DeviceInfo,
     DeviceState,
     FaultCode,
+    FaultFlags,
     FaultReport,
     Heartbeat,
     Hello,
     HostHeartbeat,
+    JointInfo,
     Message,
     Reject,
     Setpoint,
+    StreamEnd,
 )
 from protocol.transport.base import Transport
 
-__all__ = ["DeviceConfig", "DeviceEndpoint", "HostClient", "seq_diff"]
+__all__ = ["DeviceConfig", "DeviceEndpoint", "HostClient", "Validator", "seq_diff"]
 
 SEQ_MOD = 1 << 16
-LATCHED = frozenset(c for c in FaultCode if c not in (FaultCode.NONE, FaultCode.NOT_ENABLED))
+DRAIN_LIMIT = 64
+"""The most messages the host handles per receive before it goes on to send (setpoints the credit
+allows, its heartbeat): a device that sends faster than the host reads must not silence the host."""
+SETPOINT_FAULTS = frozenset(
+    {FaultCode.FIFO_OVERFLOW, FaultCode.POSITION_LIMIT, FaultCode.VELOCITY_LIMIT, FaultCode.BAD_SETPOINT}
+)
 
 
 def seq_diff(a: int, b: int) -> int:
@@ -73,16 +83,15 @@ class DeviceConfig:
     joint_count: int = 3
     fifo_depth: int = 32
     control_rate_hz: int = 1000
-    watchdog_ticks: int = 100
+    watchdog_ticks: int = 400
     host_timeout_ticks: int = 1000
     heartbeat_ticks: int = 100
 
     def __post_init__(self) -> None:
         if not 0 <= self.node_id <= MAX_NODE_ID:
             raise ValueError(f"node_id must be 0..{MAX_NODE_ID}")
-        free = Ack.HEADER.raw_max("free")  # the ack reports the free slots in this field
-        if not 1 <= self.fifo_depth <= free:
-            raise ValueError(f"fifo_depth must be 1..{free}")
+        if not 1 <= self.fifo_depth < STREAM_FENCE:  # a fence must clear every window in flight
+            raise ValueError(f"fifo_depth must be 1..{STREAM_FENCE - 1}")
         if not 1 <= self.joint_count <= MAX_JOINTS:
             raise ValueError(f"joint_count must be 1..{MAX_JOINTS}")
         for name in ("watchdog_ticks", "host_timeout_ticks", "heartbeat_ticks", "control_rate_hz"):
@@ -96,13 +105,21 @@ Validator = Callable[[Setpoint], FaultCode | None]
 class DeviceEndpoint:
     """The device's side of the session, driven by the firmware's ticks.
 
-    Each tick the firmware calls :meth:`take_due` (setpoints whose target tick has come, in order)
-    and, between control interrupts, :meth:`service` (receive, watchdogs, heartbeat, acks).
-    ``validate`` judges each in-order setpoint before it is accepted (joint and velocity limits);
-    a reason it returns rejects the setpoint, which is never applied, and latches that fault.
-    ``on_accept`` is called with each setpoint accepted into the FIFO, in order, so that the
-    firmware can interpolate towards setpoints before they are due; ``on_clear`` is called whenever
-    the FIFO is dropped (stop, fault, disable, a new session), when the firmware must hold.
+    Each tick the firmware calls :meth:`service` (receive, watchdogs, heartbeat, acks) and then
+    :meth:`take_due` (setpoints whose target tick has come, in order).
+
+    ``joint_info`` is what the device announces after DeviceInfo (its joints, limits and position
+    loop; the session field is filled in); its limits judge every in-order setpoint by the rule of
+    :mod:`protocol.limits` (default: none beyond what the wire carries). ``validate`` may refuse a
+    setpoint for further reasons. A refused setpoint is answered by Reject, never applied, and
+    latches that fault.
+
+    Callbacks to the firmware: ``on_accept`` with each setpoint accepted into the FIFO, in order (the
+    interpolator may look ahead); ``on_clear`` whenever the FIFO is dropped (stop, fault, disable, a
+    new session): stop following setpoints and hold; ``on_end`` with the last setpoint when the
+    stream ran dry: hold at it.
+
+    Raises ValueError if ``joint_info`` does not describe ``config.joint_count`` joints.
     """
 
     def __init__(
@@ -112,16 +129,27 @@ class DeviceEndpoint:
         validate: Validator | None = None,
         on_accept: Callable[[Setpoint], None] | None = None,
         on_clear: Callable[[], None] | None = None,
+        *,
+        joint_info: JointInfo | None = None,
+        on_end: Callable[[Setpoint], None] | None = None,
     ) -> None:
         self.transport = transport
         self.config = config
+        if joint_info is None:
+            joint_info = Limits.unbounded(config.joint_count).to_joint_info()
+        if len(joint_info.axis) != config.joint_count:
+            raise ValueError(
+                f"joint_info describes {len(joint_info.axis)} joints, the device {config.joint_count}"
+            )
+        self.joint_info = joint_info
+        self.limits = Limits.from_joint_info(joint_info)
         self.validate = validate
-        self.on_accept = on_accept  # the firmware's interpolator sees each setpoint as it is accepted
-        self.on_clear = (
-            on_clear  # … and is told whenever the FIFO is dropped (stop, fault, disable, new session)
-        )
+        self.on_accept = on_accept
+        self.on_clear = on_clear
+        self.on_end = on_end
         self.state = DeviceState.DISABLED
-        self.faults = 0  # bit k = FaultCode k latched
+        self.faults = FaultFlags.NONE
+        self._details: dict[FaultCode, int] = {}
         self.fifo: deque[Setpoint] = deque()
         self.tick = 0
         self.events: deque[str] = deque(maxlen=256)  # a readable log of protocol events
@@ -133,21 +161,21 @@ class DeviceEndpoint:
         self.rejected = 0  # setpoints answered with Reject
         self.taken = 0  # setpoints applied (taken from the FIFO when due), over every session
         self.streams_ended = 0  # streams ended by STOP, DISABLE or CLEAR_FAULT, over every session
+        self.streams_ran_dry = 0  # streams that ended by themselves (StreamEnd), over every session
 
     def _reset_stream(self) -> None:
         self.fifo.clear()
         self.expected_seq = 0
-        self.applied = 0  # retired since the session began: taken, dropped or fenced (for the credit)
-        self.last_applied_seq = 0
+        self.retired = 0  # since the session began: taken, dropped or fenced (the credit's basis)
+        self.applied = 0  # since the session began: taken from the FIFO at their target tick
         self._ack_due = False
         self._ack_flags = AckFlags.NONE
-        self._last_rx_tick = self.tick
-        self._last_target_tick = self.tick
 
     # --- firmware-facing -----------------------------------------------------------------------------
 
     def service(self, tick: int) -> None:
-        """Handle everything received, run the watchdogs, send a heartbeat and an ack when due."""
+        """Handle everything received, run the watchdogs, send a heartbeat (and with it an ack) when
+        due, and an ack if setpoints arrived or were applied since the last."""
         self.tick = tick
         transport = self.transport
         message = transport.recv(0)
@@ -159,26 +187,47 @@ class DeviceEndpoint:
         if tick >= self._next_heartbeat:
             self._next_heartbeat = tick + self.config.heartbeat_ticks
             transport.send(Heartbeat(tick & 0xFFFFFFFF, self.state, self.faults))
+            # An ack with every heartbeat too: a host whose last ack was lost, with nothing in
+            # flight and no credit left, would otherwise wait for one forever.
+            self._ack_due = self._ack_due or self.session is not None
         if self._ack_due:
             self._send_ack()
 
     def take_due(self, tick: int) -> list[Setpoint]:
-        """Pop the setpoints due at ``tick`` (target tick ≤ tick), in sequence order."""
+        """Pop the setpoints due at ``tick`` (target tick ≤ tick), in sequence order. If that empties
+        the FIFO the stream has run dry: the device goes to HOLDING at the last one, calls
+        ``on_end`` and reports :class:`StreamEnd`."""
         fifo = self.fifo
         if not fifo or fifo[0].target_tick > tick or self.state is not DeviceState.STREAMING:
             return []
         due = []
         while fifo and fifo[0].target_tick <= tick:
             due.append(fifo.popleft())
+        self.retired += len(due)
         self.applied += len(due)
         self.taken += len(due)
-        self.last_applied_seq = due[-1].seq
         self._ack_due = True
+        if not fifo:
+            last = due[-1]
+            self.state = DeviceState.HOLDING
+            self.streams_ran_dry += 1
+            self.events.append(f"tick {tick}: stream ran dry after setpoint {last.seq}: holding")
+            if self.on_end is not None:
+                self.on_end(last)
+            self.transport.send(StreamEnd(tick & 0xFFFFFFFF, last.seq, self.applied & 0xFFFF))
         return due
 
+    @property
+    def watchdog_deadline(self) -> int | None:
+        """The tick at whose service the watchdog latches unless the host is heard from first, or
+        ``None`` while not streaming."""
+        if self.state is not DeviceState.STREAMING:
+            return None
+        return self._last_host_tick + self.config.watchdog_ticks
+
     def _clear(self) -> None:
-        """Drop the FIFO. What it held counts as retired, so the credit (applied + depth) stays right."""
-        self.applied += len(self.fifo)
+        """Drop the FIFO. What it held counts as retired, so the credit (retired + depth) stays right."""
+        self.retired += len(self.fifo)
         self.fifo.clear()
         if self.on_clear is not None:
             self.on_clear()
@@ -188,7 +237,7 @@ class DeviceEndpoint:
         as many), so that setpoints of the ended stream still in flight fall behind it and are
         ignored."""
         self.expected_seq = (self.expected_seq + STREAM_FENCE) & 0xFFFF
-        self.applied += STREAM_FENCE
+        self.retired += STREAM_FENCE
         self.streams_ended += 1
 
     def peek(self) -> Setpoint | None:
@@ -196,21 +245,22 @@ class DeviceEndpoint:
         return self.fifo[0] if self.fifo else None
 
     def latch(self, code: FaultCode, detail: int = 0) -> None:
-        """Latch a fault: drop the FIFO, hold, refuse setpoints until ClearFault, and report it."""
-        if code not in LATCHED:
-            raise ValueError(f"{code!r} is not a latched fault")
-        first = not self.faults & (1 << code)
-        self.faults |= 1 << code
+        """Latch a fault: drop the FIFO, hold, refuse setpoints until ClearFault, and report it.
+        Raises ValueError for a code that never latches."""
+        flag = FaultFlags.of(code)
+        first = not self.faults & flag
+        self.faults |= flag
         if self.state is not DeviceState.DISABLED:
             self.state = DeviceState.FAULT
         self._clear()
         if first:
+            self._details[code] = detail & 0xFFFF
             self.events.append(f"tick {self.tick}: fault {code.name}: {FAULT_TEXT[code]}")
             self.transport.send(FaultReport(self.tick & 0xFFFFFFFF, code, 1, detail & 0xFFFF))
 
     @property
     def credit_limit(self) -> int:
-        return (self.applied + self.config.fifo_depth) % SEQ_MOD
+        return (self.retired + self.config.fifo_depth) % SEQ_MOD
 
     # --- protocol ------------------------------------------------------------------------------------
 
@@ -228,7 +278,9 @@ class DeviceEndpoint:
                     self.transport.send(last)  # a retry: answer again, do not run again
                 return
             status, state = self._on_command(message.code)
-            self._last_command = CommandResult(message.code, message.seq, status, state, self.expected_seq)
+            self._last_command = CommandResult(
+                message.code, message.seq, status, state, self.expected_seq, self.applied & 0xFFFF
+            )
             self.transport.send(self._last_command)
         # Messages only a device sends are ignored: they can only be echoes or foreign traffic.
 
@@ -248,14 +300,22 @@ class DeviceEndpoint:
             self.events.append(f"tick {self.tick}: hello refused: schema 0x{hello.schema_fingerprint:08x}")
         self.transport.send(
             DeviceInfo(
-                PROTOCOL_VERSION, self.transport.fingerprint, hello.session, cfg.node_id, cfg.fifo_depth,
+                PROTOCOL_VERSION, fingerprint, hello.session, cfg.node_id, cfg.fifo_depth,
                 cfg.control_rate_hz, cfg.joint_count, cfg.watchdog_ticks, cfg.host_timeout_ticks,
                 self.state, self.faults,
             )
         )  # fmt: skip
-        for code in LATCHED:  # report faults latched before this session
-            if self.faults & (1 << code):
-                self.transport.send(FaultReport(self.tick & 0xFFFFFFFF, code, 1, 0))
+        if not compatible:
+            return  # the peer could not decode the rest (its CRC seed and layouts differ)
+        info = self.joint_info
+        self.transport.send(
+            JointInfo(
+                hello.session, info.velocity_limit, info.position_tolerance, info.natural_frequency,
+                info.damping, info.latency_ticks, info.axis, info.position_min, info.position_max,
+            )
+        )  # fmt: skip
+        for code in self.faults.codes():  # report faults latched before this session
+            self.transport.send(FaultReport(self.tick & 0xFFFFFFFF, code, 1, self._details.get(code, 0)))
 
     def _on_command(self, code: CommandCode) -> tuple[CommandStatus, DeviceState]:
         status = CommandStatus.OK
@@ -270,12 +330,12 @@ class DeviceEndpoint:
             self._fence()
         elif code is CommandCode.CLEAR_FAULT:
             cleared = self.faults
-            self.faults = 0
+            self.faults = FaultFlags.NONE
+            self._details.clear()
             if self.state is DeviceState.FAULT:
                 self.state = DeviceState.HOLDING
-            for c in LATCHED:
-                if cleared & (1 << c):
-                    self.transport.send(FaultReport(self.tick & 0xFFFFFFFF, c, 0, 0))
+            for c in cleared.codes():
+                self.transport.send(FaultReport(self.tick & 0xFFFFFFFF, c, 0, 0))
             if cleared:
                 self.events.append(f"tick {self.tick}: faults cleared")
             self._clear()
@@ -292,7 +352,8 @@ class DeviceEndpoint:
     def _on_setpoint(self, sp: Setpoint) -> None:
         self._ack_due = True
         if self.state is DeviceState.FAULT or self.state is DeviceState.DISABLED:
-            refusal = FaultCode.NOT_ENABLED if self.state is DeviceState.DISABLED else self._first_fault()
+            codes = self.faults.codes()
+            refusal = FaultCode.NOT_ENABLED if self.state is DeviceState.DISABLED or not codes else codes[0]
             self.rejected += 1
             self.transport.send(Reject(sp.seq, refusal))
             return
@@ -306,50 +367,33 @@ class DeviceEndpoint:
         reason: FaultCode | None = None
         if len(sp.position) != self.config.joint_count:
             reason = FaultCode.BAD_SETPOINT
-        elif self.validate is not None:
-            reason = self.validate(sp)
+        elif len(self.fifo) >= self.config.fifo_depth:
+            reason = FaultCode.FIFO_OVERFLOW
+        else:
+            reason = self.limits.violation(sp)
+            if reason is None and self.validate is not None:
+                reason = self.validate(sp)
         if reason is not None:
             self.rejected += 1
             self.transport.send(Reject(sp.seq, reason))
             self.latch(reason, sp.seq)
             return
-        if len(self.fifo) >= self.config.fifo_depth:
-            self.latch(FaultCode.FIFO_OVERFLOW, sp.seq)
-            return
         self.fifo.append(sp)
         if self.on_accept is not None:
             self.on_accept(sp)
         self.expected_seq = (self.expected_seq + 1) & 0xFFFF
-        self._last_rx_tick = self.tick
-        self._last_target_tick = sp.target_tick
         self.state = DeviceState.STREAMING
 
-    def _first_fault(self) -> FaultCode:
-        for code in LATCHED:
-            if self.faults & (1 << code):
-                return code
-        return FaultCode.NONE
-
     def _watchdogs(self, tick: int) -> None:
-        cfg = self.config
-        if self.state is DeviceState.STREAMING:
-            deadline = max(self._last_rx_tick, self._last_target_tick) + cfg.watchdog_ticks
-            if tick >= deadline:
-                self.latch(FaultCode.WATCHDOG)
+        silent = tick - self._last_host_tick
+        if self.state is DeviceState.STREAMING and silent >= self.config.watchdog_ticks:
+            self.latch(FaultCode.WATCHDOG, min(silent, 0xFFFF))
         enabled = self.state is DeviceState.STREAMING or self.state is DeviceState.HOLDING
-        if enabled and tick - self._last_host_tick >= cfg.host_timeout_ticks:
-            self.latch(FaultCode.HOST_LOST)
+        if enabled and silent >= self.config.host_timeout_ticks:
+            self.latch(FaultCode.HOST_LOST, min(silent, 0xFFFF))
 
     def _send_ack(self) -> None:
-        self.transport.send(
-            Ack(
-                self.expected_seq,
-                self.credit_limit,
-                self.last_applied_seq,
-                self.config.fifo_depth - len(self.fifo),
-                self._ack_flags,
-            )
-        )
+        self.transport.send(Ack(self.expected_seq, self.credit_limit, self.applied & 0xFFFF, self._ack_flags))
         self._ack_due = False
         self._ack_flags = AckFlags.NONE
 
@@ -359,7 +403,14 @@ class HostClient:
     retransmission. Call :meth:`pump` often (or use :meth:`wait_until`); blocking calls call ``idle``
     while they wait, if given (lockstep simulation advances the device there). :meth:`pump` raises
     :class:`DeviceFaultError` when the device reports a fault and :class:`TransportTimeoutError`
-    when the device falls silent for ``device_timeout`` seconds."""
+    when the device falls silent for ``device_timeout`` seconds.
+
+    After :meth:`connect`: ``info`` (DeviceInfo), ``joint_info`` (JointInfo) and ``limits`` (the
+    device's :class:`~protocol.limits.Limits`). Counters: ``applied`` (setpoints the device has
+    applied this session, as far as its reports have told), ``stream_ends`` (streams that ran dry,
+    reported by StreamEnd; the last one in ``last_stream_end``). :meth:`subscribe` delivers every
+    message received to a callback.
+    """
 
     def __init__(
         self,
@@ -367,7 +418,7 @@ class HostClient:
         *,
         clock: Callable[[], float] = time.monotonic,
         retransmit_timeout: float = 0.05,
-        heartbeat_period: float = 0.1,
+        heartbeat_period: float = 0.05,
         reply_timeout: float = 0.5,
         device_timeout: float = 2.0,
         retries: int = 4,
@@ -382,11 +433,13 @@ class HostClient:
         self.retries = retries
         self.idle = idle  # called while waiting; in lockstep it advances the simulated device
         self.info: DeviceInfo | None = None
+        self.joint_info: JointInfo | None = None
+        self.limits: Limits | None = None
         self.device_state: DeviceState | None = None
-        self.device_faults = 0
-        self.on_message: Callable[[Message], None] | None = None  # telemetry, analyzer readings, …
+        self.device_faults = FaultFlags.NONE
         self.fault: DeviceFaultError | None = None
         self.retransmissions = 0
+        self._subscribers: list[Callable[[Message], None]] = []
         self._replies: deque[Message] = deque()
         self._reset_stream()
         self._heartbeats = 0
@@ -401,20 +454,38 @@ class HostClient:
         self._pending: deque[Setpoint] = deque()  # from acked onwards: sent-unacked, then unsent
         self.submitted = 0  # absolute counts of setpoints (sequence numbers unwrapped)
         self.acked = 0
-        self.applied = 0
+        self.applied = 0  # setpoints the device applied this session (its reports, unwrapped)
+        self.stream_ends = 0
+        self.last_stream_end: StreamEnd | None = None
         self._sent = 0  # next absolute index to transmit
         self._sent_high = 0
         self._credit = 0
         self._progress_at = self.clock()
         self._rewound_at = -1
 
+    def subscribe(self, callback: Callable[[Message], None]) -> Callable[[], None]:
+        """Call ``callback`` with every message received from now on (after the client has taken
+        what it needs from it), in order of arrival; returns the function that unsubscribes it
+        (calling that again does nothing). Exceptions the callback raises propagate out of the
+        call that received the message."""
+        self._subscribers.append(callback)
+
+        def unsubscribe() -> None:
+            if callback in self._subscribers:
+                self._subscribers.remove(callback)
+
+        return unsubscribe
+
     # --- session -------------------------------------------------------------------------------------
 
     def connect(self) -> DeviceInfo:
-        """Handshake; raises :class:`SchemaMismatchError` if the device speaks another schema."""
+        """Handshake: Hello, then the device's DeviceInfo and JointInfo. Raises
+        :class:`SchemaMismatchError` if the device speaks another schema, :class:`SessionError` if
+        its JointInfo contradicts its DeviceInfo, :class:`TransportTimeoutError` if it does not answer."""
         self.session = (self.session + 1) & 0xFFFF
-        hello = Hello(PROTOCOL_VERSION, self.transport.fingerprint, self.session)
-        info = self._request(hello, lambda m: isinstance(m, DeviceInfo) and m.session == self.session)
+        session = self.session
+        hello = Hello(PROTOCOL_VERSION, self.transport.fingerprint, session)
+        info = self._request(hello, lambda m: isinstance(m, DeviceInfo) and m.session == session)
         assert isinstance(info, DeviceInfo)
         if info.protocol_version != PROTOCOL_VERSION or info.schema_fingerprint != self.transport.fingerprint:
             raise SchemaMismatchError(
@@ -422,13 +493,21 @@ class HostClient:
                 f"this host {PROTOCOL_VERSION} schema 0x{self.transport.fingerprint:08x}: "
                 "build both from the same protocol definitions"
             )
-        self.info = info
+        joints = self._request(
+            hello, lambda m: isinstance(m, JointInfo) and m.session == session, resend_first=False
+        )
+        assert isinstance(joints, JointInfo)
+        if len(joints.axis) != info.joint_count:
+            raise SessionError(
+                f"device announced {info.joint_count} joints in DeviceInfo, {len(joints.axis)} in JointInfo"
+            )
+        self.info, self.joint_info, self.limits = info, joints, Limits.from_joint_info(joints)
         self.device_state, self.device_faults = info.state, info.faults
         self.fault = None  # a new session: what the device reports now is what holds
-        code = next((c for c in LATCHED if info.faults & (1 << c)), None)
-        if code is not None:
+        codes = info.faults.codes()
+        if codes:
             self.fault = DeviceFaultError(
-                f"device fault latched before this session: {FAULT_TEXT[code]}", code
+                f"device fault latched before this session: {info.faults.text()}", codes[0]
             )
         self._reset_stream()
         self._credit = info.fifo_depth
@@ -447,7 +526,7 @@ class HostClient:
         self.device_state = result.state
         if code is CommandCode.CLEAR_FAULT:
             self.fault = None
-            self.device_faults = 0
+            self.device_faults = FaultFlags.NONE
         if fencing:
             self._rebase(result.next_seq)
         return result
@@ -459,7 +538,6 @@ class HostClient:
         base = self._unwrap(next_seq, self._sent_high)
         self._pending.clear()
         self.submitted = self.acked = self._sent = self._sent_high = base
-        self.applied = max(self.applied, base)
         self._credit = base + fifo
         self._progress_at = self.clock()
         self._rewound_at = -1
@@ -477,21 +555,44 @@ class HostClient:
         """End the stream: the device drops what it has not applied, decelerates and holds."""
         return self.command(CommandCode.STOP)
 
-    def _request(self, message: Message, is_reply: Callable[[Message], bool]) -> Message:
-        for stale in [r for r in self._replies if is_reply(r)]:
-            self._replies.remove(stale)
-        for _ in range(self.retries + 1):
-            self.transport.send(message)
+    def _request(
+        self, message: Message, is_reply: Callable[[Message], bool], *, resend_first: bool = True
+    ) -> Message:
+        """Send ``message`` until a reply ``is_reply`` accepts arrives; raises
+        :class:`TransportTimeoutError` after ``retries + 1`` tries. With ``resend_first`` false the
+        first try only waits (the message was just sent and its answer may be on its way already)."""
+        if resend_first:
+            for stale in [r for r in self._replies if is_reply(r)]:
+                self._replies.remove(stale)
+        for attempt in range(self.retries + 1):
+            if resend_first or attempt:
+                self.transport.send(message)
             deadline = self.clock() + self.reply_timeout
-            while self.clock() < deadline:
-                self._receive(self._wait(deadline), check_faults=False)
+            while True:
                 for reply in list(self._replies):
                     if is_reply(reply):
                         self._replies.remove(reply)
                         return reply
+                if self.clock() >= deadline:
+                    break
+                self._receive(self._wait(deadline), check_faults=False)
         raise TransportTimeoutError(
-            f"no reply to {type(message).__name__} after {self.retries + 1} tries of {self.reply_timeout:g} s"
+            f"no reply to {type(message).__name__} after {self.retries + 1} tries of "
+            f"{self.reply_timeout:g} s: {self._silence_hint()}"
         )
+
+    def _silence_hint(self) -> str:
+        """What to check when the device does not answer, with what the link has seen."""
+        link = self.transport
+        hint = (
+            f"check that the controller is running, that {link.where} is the port or bus channel it "
+            f"is on, that its node id is {link.node_id}, and that the baud rate (serial) or bit rate "
+            "(CAN) are the controller's"
+        )
+        if link.foreign_nodes:
+            nodes = ", ".join(str(n) for n in sorted(link.foreign_nodes))
+            hint += f"; frames from node id {nodes} did arrive: is that the controller's node id?"
+        return hint
 
     # --- streaming -----------------------------------------------------------------------------------
 
@@ -554,16 +655,31 @@ class HostClient:
         message = transport.recv(timeout)
         now = self.clock()
         if message is None and now - self._last_rx > self.device_timeout:
-            raise TransportTimeoutError(f"the device has been silent for {now - self._last_rx:.1f} s")
+            raise TransportTimeoutError(
+                f"the device has been silent for {now - self._last_rx:.1f} s: {self._silence_hint()}"
+            )
+        handled = 0
         while message is not None:
             self._last_rx = now
             self._handle(message, now)
+            for callback in list(self._subscribers):
+                callback(message)
+            handled += 1
+            if handled >= DRAIN_LIMIT:  # a flood must not keep the host from sending (the watchdog)
+                break
             message = transport.recv(0)
         if check_faults and self.fault is not None:
             raise self.fault
 
     def _unwrap(self, seq: int, reference: int) -> int:
         return reference + seq_diff(seq, reference & 0xFFFF)
+
+    def _count_applied(self, applied: int) -> None:
+        """Take a reported applied count (mod 2¹⁶); one beyond what was ever sent is stale (a report
+        of an earlier session) and ignored."""
+        count = self._unwrap(applied, self.applied)
+        if self.applied < count <= self._sent_high:
+            self.applied = count
 
     def _handle(self, message: Message, now: float) -> None:
         if isinstance(message, Ack):
@@ -582,28 +698,35 @@ class HostClient:
                 self.acked = acked
                 self._progress_at = now
                 self._sent = max(self._sent, acked)
-            self._credit = max(self._credit, self._unwrap(message.credit_limit, self.acked))
-            self.applied = max(self.applied, self._credit - (self.info.fifo_depth if self.info else 0))
+            self._credit = max(self._credit, credit)
+            self._count_applied(message.applied)
             if message.flags & AckFlags.GAP and self._rewound_at != self.acked:
                 self._rewind(now)
+        elif isinstance(message, StreamEnd):
+            self._count_applied(message.applied)
+            self.stream_ends += 1
+            self.last_stream_end = message
         elif isinstance(message, Reject):
             self.fault = DeviceFaultError(
                 f"device rejected setpoint {message.seq}: {FAULT_TEXT[message.reason]}", message.reason
             )
         elif isinstance(message, FaultReport):
-            if message.active:
-                self.device_faults |= 1 << message.code
+            if message.active and message.code in LATCHED:
+                self.device_faults |= FaultFlags.of(message.code)
                 if self.fault is None:
                     self.fault = DeviceFaultError(f"device fault: {FAULT_TEXT[message.code]}", message.code)
         elif isinstance(message, Heartbeat):
             self.device_state, self.device_faults = message.state, message.faults
             self._replies.append(message)
             if message.state is DeviceState.FAULT and self.fault is None:
-                code = next((c for c in LATCHED if message.faults & (1 << c)), FaultCode.NONE)
-                self.fault = DeviceFaultError(f"device in fault: {FAULT_TEXT[code]}", code)
-        elif isinstance(message, DeviceInfo | CommandResult):
+                codes = message.faults.codes()
+                self.fault = DeviceFaultError(
+                    f"device in fault: {message.faults.text()}", codes[0] if codes else FaultCode.NONE
+                )
+        elif isinstance(message, CommandResult):
+            self._count_applied(message.applied)
             self._replies.append(message)
-        elif self.on_message is not None:
-            self.on_message(message)
+        elif isinstance(message, DeviceInfo | JointInfo):
+            self._replies.append(message)
         if len(self._replies) > 64:
             self._replies.popleft()

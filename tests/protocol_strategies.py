@@ -7,8 +7,7 @@ from typing import Any
 
 from hypothesis import strategies as st
 
-from protocol.codec import wire_kind
-from protocol.fixed import _LIMITS, Fixed
+from protocol.fixed import INT_RANGES, Fixed, wire_kind
 from protocol.messages import MAX_JOINTS, Message, message_classes
 
 
@@ -25,7 +24,7 @@ def raw_field(kind: Any) -> st.SearchStrategy[int]:
         return st.integers(0, mask).map(lambda v: v & mask)
     if isinstance(kind, type) and issubclass(kind, enum.IntEnum):
         return st.sampled_from([int(m) for m in kind])
-    lo, hi = _LIMITS[wire_kind(kind).code]
+    lo, hi = INT_RANGES[wire_kind(kind).code]
     return st.integers(lo, hi)
 
 

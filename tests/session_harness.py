@@ -41,7 +41,10 @@ class Lockstep:
             heartbeat_period=0.05,
             reply_timeout=0.05,
             device_timeout=5.0,
-            retries=50,
+            # The stateful tests' fault plans break up to half of all CAN frames (dropped, destroyed,
+            # reordered or delayed), and the handshake's answers span nine segmented frames: only
+            # about one Hello in 70 gets both through, so the host must be patient.
+            retries=400,
         )
 
     def tick(self) -> None:

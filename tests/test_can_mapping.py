@@ -69,7 +69,7 @@ def test_latch_refuses_lost_stale_and_reordered_records() -> None:
 
 
 def test_segments_out_of_order_are_discarded() -> None:
-    message = Telemetry(5, 1.5, (1.0, 2.0, 3.0), (0.1, 0.2, 0.3), (0.01, 0.02, 0.03))
+    message = Telemetry(5, 1.5, 0, (1.0, 2.0, 3.0), (0.1, 0.2, 0.3), (0.01, 0.02, 0.03))
     frames = to_frames(message, 1, SEED, tag=2)
     assert len(frames) == 5
     r = CanReassembler(SEED)
@@ -110,3 +110,39 @@ def test_shuffled_setpoint_stream_never_yields_a_wrong_setpoint() -> None:
 def test_joint_frame_numbers() -> None:
     frames = to_frames(setpoint(3, n=2), 5, SEED)
     assert [split_id(arb)[0] for arb, _ in frames] == [JOINT_FRAME_BASE, JOINT_FRAME_BASE + 1, Setpoint.ID]
+
+
+@settings(max_examples=100)
+@given(messages(), st.integers(0, 3))
+def test_cantools_decodes_every_frame_and_the_segments_reassemble(message: Message, tag: int) -> None:
+    # cantools, with our generated DBC, decodes every frame of every message (strictly: a frame must
+    # have the length the DBC states), and the chunks of a segmented one, in order, are its payload
+    # followed only by zero padding.
+    import cantools
+
+    from protocol.dbc import DEFAULT_DBC
+
+    db = cantools.database.load_file(str(DEFAULT_DBC))
+    frames = to_frames(message, 1, SEED, tag)
+    decoded = [db.decode_message(arb, data, decode_choices=False) for arb, data in frames]
+    if frame_kind(message.ID) != "segmented":
+        return
+    assert [d["index"] for d in decoded] == list(range(len(frames)))
+    assert {d["last"] for d in decoded} == {len(frames) - 1} and {d["tag"] for d in decoded} == {tag}
+    payload = b"".join(int(d["chunk"]).to_bytes(7, "little") for d in decoded)
+    wire = message.encode()
+    assert payload[: len(wire)] == wire and not any(payload[len(wire) :])
+
+
+def test_a_short_final_segment_is_accepted_too() -> None:
+    # A peer that sends the final segment without its padding (as this mapping once did) is understood.
+    message = Telemetry(5, 1.5, 0, (1.0, 2.0, 3.0), (0.1, 0.2, 0.3), (0.01, 0.02, 0.03))
+    frames = to_frames(message, 1, SEED, tag=1)
+    arb, last = frames[-1]
+    short = last[: 1 + len(message.encode()) - 7 * (len(frames) - 1)]
+    r = CanReassembler(SEED)
+    out = [r.feed(a, d) for a, d in [*frames[:-1], (arb, short)]]
+    assert out[-1] is not None and out[-1][1] == message
+    padded_wrong = last[:-1] + b"\x01"
+    assert [r.feed(a, d) for a, d in [*frames[:-1], (arb, padded_wrong)]][-1] is None
+    assert r.last_error is not None and "padding" in str(r.last_error)

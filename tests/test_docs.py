@@ -39,3 +39,87 @@ def test_worked_examples_decode_from_the_document() -> None:
             for arb, data in re.findall(r"^CAN\s+(0x[0-9a-f]+)\s+(.+)$", block, re.M)
         ]
         assert results[-1] is not None and results[-1][1] == message
+
+
+def test_the_ack_example_obeys_the_credit_rule() -> None:
+    from protocol.messages import Ack
+    from protocol.session import DeviceConfig
+
+    (ack,) = [m for _, m in EXAMPLES if isinstance(m, Ack)]
+    depth = DeviceConfig().fifo_depth
+    assert ack.credit_limit == ack.applied + depth  # no fence yet: retired = applied
+    queued = ack.next_seq - ack.applied
+    assert 0 <= queued <= depth and f"{queued} setpoints queued" in " ".join(DOCUMENT_TEXT.split())
+    assert f"{(ack.credit_limit - ack.next_seq) % 65536} slots free" in " ".join(DOCUMENT_TEXT.split())
+
+
+DOCUMENT_TEXT = DOCUMENT.read_text(encoding="utf-8")
+
+
+def slcan_rows() -> list[tuple[str, str]]:
+    section = DOCUMENT_TEXT.split("<!-- SLCAN answers")[1].split("<!-- END SLCAN answers -->")[0]
+    rows = re.findall(r"^\| `([^`]*)` \| [^|]+ \| `([^`]*)` \|$", section, re.M)
+    return [(command, answer.replace("\\r", "\r").replace("\\a", "\a")) for command, answer in rows]
+
+
+def test_the_slcan_answers_are_the_adapters() -> None:
+    # Every command of the document's table, sent to the simulator's adapter over its pty the way a
+    # client sends it, gets the documented answer (frames the adapter writes meanwhile skipped).
+    import os
+
+    import serial
+
+    from firmware_sim.hil.slcan import SlcanDeviceBus
+
+    rows = slcan_rows()
+    assert len(rows) >= 10
+    bus = SlcanDeviceBus()
+    client = serial.serial_for_url(bus.slave_path, timeout=0)
+    try:
+        for command, answer in rows:
+            client.write(command.encode("ascii") + b"\r")
+            bus.recv(0.2)  # the adapter reads and answers
+            got = b""
+            for _ in range(50):
+                got += client.read(64)
+                if got.endswith((b"\r", b"\a")):
+                    break
+                bus.recv(0.01)
+            assert got.decode("ascii") == answer, (command, got)
+        client.write(b"\r")  # an empty command: no answer
+        bus.recv(0.1)
+        assert client.read(64) == b""
+    finally:
+        client.close()
+        bus.shutdown()
+    assert os.path.basename(bus.slave_path)
+
+
+def test_the_stated_rates_and_tolerances_are_the_simulators() -> None:
+    import math
+
+    from firmware_sim.analyzer import AnalyzerConfig
+    from firmware_sim.cli import build_parser
+    from firmware_sim.rig import Rig, RigConfig
+    from protocol.robot import load_robot
+    from protocol.session import DeviceConfig
+
+    text = " ".join(DOCUMENT_TEXT.split())
+    rate = DeviceConfig().control_rate_hz
+    beat = rate // DeviceConfig().heartbeat_ticks
+    assert f"| Heartbeat | every `heartbeat_ticks`, from power-up, session or not | {beat} Hz |" in text
+    serve = build_parser().parse_args(["serve", "--serial", "pty"])
+    assert (
+        f"{rate // RigConfig().telemetry_ticks} Hz (in-process), {rate // serve.telemetry_every} Hz" in text
+    )
+    assert f"`--telemetry-every {serve.telemetry_every}`" in text
+    interval = AnalyzerConfig().update_interval_s
+    assert f"{1 / interval:g} Hz ({interval * 1e3:g} ms updates)" in text
+    robot = load_robot()
+    for preset in ("micro-gearmotor", "sts3215"):
+        tolerance = Rig(robot, None, actuator=robot.preset(preset)).limits.tolerance
+        assert f"{tolerance:,} µrad" in text, preset
+    micro = Rig(robot, None).limits.tolerance_rad
+    assert f"({math.degrees(micro):.2f}°)" in text
+    assert f"watchdog_ticks` ({DeviceConfig().watchdog_ticks} by default)" in text
+    assert f"`host_timeout_ticks` ({DeviceConfig().host_timeout_ticks} by default)" in text

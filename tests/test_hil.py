@@ -26,7 +26,7 @@ from firmware_sim.rig import RigConfig
 from host.cli import main
 from host.recording import read_samples
 from protocol.errors import DeviceFaultError
-from protocol.messages import DeviceState, FaultCode
+from protocol.messages import DeviceState, FaultFlags, Telemetry
 from protocol.robot import load_robot
 from protocol.session import DeviceConfig, HostClient
 from protocol.transport import CanTransport, SerialTransport
@@ -211,8 +211,10 @@ def test_host_killed_mid_stream_leaves_the_arm_held_and_the_fault_latched(serial
     serial_device.wait_for("STREAMING", applied=40)  # mid-way through the first path
     host.send_signal(signal.SIGKILL)
     host.wait()
-    fault = serial_device.wait_for("FAULT", timeout=5.0)  # the watchdog's 100 ms
-    assert "WATCHDOG" in fault.group(3)
+    # the watchdog's 400 ms while the FIFO still streams, or, had it run dry first, the host timeout
+    fault = serial_device.wait_for("FAULT", timeout=5.0)
+    assert fault.group(3) in ("WATCHDOG", "HOST_LOST")
+    latched = FaultFlags.WATCHDOG if fault.group(3) == "WATCHDOG" else FaultFlags.HOST_LOST
     # Then it decelerates (from at most the velocity limit, at the hold deceleration) and the
     # critically damped loop settles (a few 1/ωn): after that the arm must be still.
     hold = inspect.signature(build_constants).parameters["hold_deceleration"].default
@@ -223,9 +225,9 @@ def test_host_killed_mid_stream_leaves_the_arm_held_and_the_fault_latched(serial
         client = HostClient(link)
         info = client.connect()
         assert info.state is DeviceState.FAULT
-        assert info.faults & (1 << FaultCode.WATCHDOG)
+        assert info.faults & latched
         positions = []
-        client.on_message = lambda m: positions.append(m.position) if hasattr(m, "current") else None
+        client.subscribe(lambda m: positions.append(m.position) if isinstance(m, Telemetry) else None)
         deadline = time.monotonic() + 3.0
         while len(positions) <= 60 and time.monotonic() < deadline:  # 0.3 s of telemetry at 200 Hz
             try:

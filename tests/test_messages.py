@@ -142,7 +142,9 @@ def test_setpoint_layout_and_resolution() -> None:
     [
         (0x03, b"\x09\x01", DecodeError, "not a CommandCode"),
         (0x03, b"\x01\x00\x00", DecodeError, "payload of 3 bytes"),
-        (0x11, struct.pack("<HHHBB", 1, 2, 3, 4, 0x80), DecodeError, "reserved bits"),
+        (0x11, struct.pack("<HHHB", 1, 2, 3, 0x80), DecodeError, "reserved bits"),
+        (0x13, struct.pack("<IBH", 1, 0, 1 << 0), DecodeError, "reserved bits"),  # bit 0: NONE never latches
+        (0x13, struct.pack("<IBH", 1, 0, 1 << 10), DecodeError, "reserved bits"),  # NOT_ENABLED neither
         (0x10, struct.pack("<HIihh", 1, 2, -(2**31), 0, 0), DecodeError, "no-value"),
         (0x10, struct.pack("<HI", 1, 2), DecodeError, "n = 1..4"),
         (0x10, struct.pack("<HI", 1, 2) + b"\x00" * 8 * 5, DecodeError, "n = 1..4"),
@@ -167,7 +169,7 @@ def test_encode_rejects_invalid_fields() -> None:
     with pytest.raises(EncodeError, match="not a CommandCode"):
         Command(9, 0).encode()  # type: ignore[arg-type]
     with pytest.raises(EncodeError, match="AckFlags"):
-        Ack(1, 2, 3, 4, 64).encode()  # type: ignore[arg-type]
+        Ack(1, 2, 3, 64).encode()  # type: ignore[arg-type]
     with pytest.raises(EncodeError):
         Heartbeat(True, 1, 0).encode()  # type: ignore[arg-type]
 
@@ -176,7 +178,7 @@ def test_nan_in_a_setpoint_is_sent_as_no_value_and_refused_by_the_decoder() -> N
     wire = Setpoint(1, 2, (math.nan,), (0.0,), (0.0,)).encode()
     with pytest.raises(DecodeError):
         Setpoint.decode(wire)
-    telemetry = Telemetry(1, math.nan, (0.0,), (0.0,), (0.0,))
+    telemetry = Telemetry(1, math.nan, 0, (0.0,), (0.0,), (0.0,))
     assert math.isnan(Telemetry.decode(telemetry.encode()).supply_power)
 
 

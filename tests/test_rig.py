@@ -4,6 +4,8 @@ stream stops."""
 
 from __future__ import annotations
 
+import inspect
+import itertools
 import math
 
 import numpy as np
@@ -12,12 +14,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from rig_helpers import Bench, smoothed_trajectory, tracking_error
 
+from firmware_sim.firmware.constants import build_constants
 from firmware_sim.hardware import tick_python
 from firmware_sim.rig import Pacer, Rig, RigConfig, run_realtime
 from host.grid import Grid
 from host.planning import plan
 from host.powermap import power_map
-from protocol.messages import VELOCITY, DeviceState, FaultCode, Setpoint
+from protocol.messages import VELOCITY, DeviceState, FaultCode, FaultFlags, Setpoint, Telemetry
 from protocol.robot import Robot
 
 angle = st.floats(-3.0, 3.0)
@@ -114,8 +117,10 @@ def test_tracks_the_equal_time_path_over_the_link(robot: Robot) -> None:
         t, q, qd = smoothed_trajectory(equal_time_path(robot), robot.limits.velocity_rad_s, 1000)
         assert np.max(np.abs(qd)) <= robot.limits.velocity_rad_s + 1e-9
         first = bench.stream(t, q, qd, every=10)
+        streamed = len(range(0, len(t), 10))
         end = first + round(t[-1] * 1000)
-        bench.host.wait_until(lambda: bench.rig.tick > end + 50, timeout=10.0)  # within the watchdog's 100
+        bench.host.wait_until(lambda: bench.rig.tick > end + 50, timeout=10.0)
+        assert bench.host.stream_ends == 1  # it ran dry at its last setpoint: holding, no fault
         assert bench.host.stop().state is DeviceState.HOLDING
         for _ in range(300):
             bench.tick()
@@ -124,7 +129,8 @@ def test_tracks_the_equal_time_path_over_the_link(robot: Robot) -> None:
         assert worst < math.radians(1.0)
         final = bench.rig.state
         assert abs(final[1] - math.radians(90)) < math.radians(0.2) and abs(final[2]) < math.radians(0.2)
-        assert bench.rig.endpoint is not None and bench.rig.endpoint.applied == bench.host.submitted
+        assert bench.rig.endpoint is not None and bench.rig.endpoint.applied == streamed
+        assert bench.host.applied == streamed  # the count the device reports, exact
         assert_analyzer_agrees(bench.rig)
     finally:
         bench.close()
@@ -141,49 +147,58 @@ def assert_analyzer_agrees(rig: Rig) -> None:
     assert abs(readings[-1].energy_j - true) <= allowed, (readings[-1].energy_j, true, allowed)
 
 
-def test_watchdog_decelerates_and_holds_against_gravity(robot: Robot) -> None:
+def motion_that_stops_arriving(bench: Bench, spacing: int = 10) -> None:
+    """A steady motion of the shoulder whose setpoints simply stop, mid-move (0.02 rad per setpoint,
+    ``spacing`` ticks apart: 2 rad/s at 10)."""
+    bench.host.connect()
+    bench.host.enable()
+    speed = 0.02 * bench.config.rate_hz / spacing
+    for k in range(30):
+        bench.host.submit(
+            bench.rig.tick + 20 + spacing * k, (0.0, 0.02 * k, 0.0), (0.0, speed, 0.0), (0.0,) * 3
+        )
+    bench.host.wait_until(lambda: bench.host.acked == 30, timeout=5.0)
+
+
+def assert_held_still(bench: Bench) -> None:
+    still = bench.truth[-1]
+    assert abs(still[4]) < 1e-3 and abs(still[5]) < 1e-3  # at rest
+    drift = abs(bench.truth[-1][1] - bench.truth[-500][1])
+    assert drift < 1e-3  # held, not sagging under gravity
+
+
+def test_a_stream_that_stops_arriving_ends_decelerates_and_holds_against_gravity(robot: Robot) -> None:
     bench = Bench(robot)
     try:
-        bench.host.connect()
-        bench.host.enable()
-        # a steady motion of the shoulder that simply stops arriving
-        for k in range(30):
-            bench.host.submit(bench.rig.tick + 20 + 10 * k, (0.0, 0.02 * k, 0.0), (0.0, 2.0, 0.0), (0.0,) * 3)
-        bench.host.wait_until(lambda: bench.host.acked == 30, timeout=5.0)
-        for _ in range(1500):
+        motion_that_stops_arriving(bench)
+        for _ in range(1500):  # the host stays alive (heartbeats) but sends nothing more
             bench.tick()
+            bench.host.pump()
         ep = bench.rig.endpoint
-        assert ep is not None and ep.state is DeviceState.FAULT and ep.faults == 1 << FaultCode.WATCHDOG
-        still = bench.truth[-1]
-        assert abs(still[4]) < 1e-3 and abs(still[5]) < 1e-3  # at rest
-        drift = abs(bench.truth[-1][1] - bench.truth[-500][1])
-        assert drift < 1e-3  # held, not sagging under gravity
+        assert ep is not None and ep.state is DeviceState.HOLDING and ep.faults == FaultFlags.NONE
+        end = bench.host.last_stream_end
+        assert end is not None and end.last_seq == 29 and bench.host.stream_ends == 1
+        # it decelerated from the last setpoint's 2 rad/s at the hold deceleration: it stops
+        # v²/(2a) beyond the last setpoint's position, not further
+        hold = inspect.signature(build_constants).parameters["hold_deceleration"].default
+        overshoot = bench.truth[-1][1] - 0.02 * 29
+        assert 0.0 < overshoot < 2.0**2 / (2 * hold) + 0.02
+        assert_held_still(bench)
     finally:
         bench.close()
 
 
-def test_setpoints_beyond_limits_are_refused(robot: Robot) -> None:
-    rig = Rig(robot, None)
-    ok = Setpoint(0, 0, (0.0, 1.0, 0.5), (0.0, 2.0, 0.0), (0.0,) * 3)
-    assert rig._validate(ok) is None
-    assert (
-        rig._validate(Setpoint(0, 0, (0.0, math.radians(181), 0.0), (0.0,) * 3, (0.0,) * 3))
-        is FaultCode.POSITION_LIMIT
-    )
-    assert rig._validate(Setpoint(0, 0, (0.0, -0.1, 0.0), (0.0,) * 3, (0.0,) * 3)) is FaultCode.POSITION_LIMIT
-    vmax = robot.limits.velocity_rad_s
-    count = VELOCITY.scale  # the wire's resolution
-    for j in range(3):
-        for sign in (1.0, -1.0):
-            at_limit = [0.0, 0.0, 0.0]
-            at_limit[j] = sign * vmax
-            assert rig._validate(Setpoint(0, 0, (0.0, 1.0, 0.0), tuple(at_limit), (0.0,) * 3)) is None
-            beyond = [0.0, 0.0, 0.0]
-            beyond[j] = sign * (vmax + count)  # one wire count over the limit
-            assert (
-                rig._validate(Setpoint(0, 0, (0.0, 1.0, 0.0), tuple(beyond), (0.0,) * 3))
-                is FaultCode.VELOCITY_LIMIT
-            )
+def test_watchdog_decelerates_and_holds_when_the_host_falls_silent(robot: Robot) -> None:
+    bench = Bench(robot)
+    try:
+        motion_that_stops_arriving(bench, spacing=25)  # 0.75 s of motion queued: beyond the watchdog
+        for _ in range(1500):  # the host is gone: no message at all
+            bench.tick()
+        ep = bench.rig.endpoint
+        assert ep is not None and ep.state is DeviceState.FAULT and ep.faults & FaultFlags.WATCHDOG
+        assert_held_still(bench)
+    finally:
+        bench.close()
 
 
 def test_realtime_mode_reports_plausible_statistics(robot: Robot) -> None:
@@ -304,3 +319,69 @@ def test_analyzer_refuses_a_history_it_cannot_keep(keep: int) -> None:
 
     with pytest.raises(SimConfigError, match="keep_readings"):
         PowerAnalyzer(AnalyzerConfig(keep_readings=keep))
+
+
+def second_order_step(t: float, wn: float, zeta: float) -> float:
+    """The unit step response of ë + 2ζωn ė + ωn² e = 0 from e = 1, ė = 0: 1 − e(t)."""
+    if abs(zeta - 1.0) < 1e-6:
+        return 1.0 - (1.0 + wn * t) * math.exp(-wn * t)
+    if zeta < 1.0:
+        wd = wn * math.sqrt(1.0 - zeta * zeta)
+        return 1.0 - math.exp(-zeta * wn * t) * (math.cos(wd * t) + zeta * wn / wd * math.sin(wd * t))
+    s = wn * math.sqrt(zeta * zeta - 1.0)
+    return 1.0 - math.exp(-zeta * wn * t) * (math.cosh(s * t) + zeta * wn / s * math.sinh(s * t))
+
+
+@pytest.mark.parametrize("preset", ["micro-gearmotor", "sts3215"])
+@pytest.mark.parametrize("joint", [0, 1, 2])
+def test_the_announced_position_loop_describes_the_step_response(
+    robot: Robot, preset: str, joint: int
+) -> None:
+    # JointInfo's ωn and ζ against the closed-form response of the error dynamics they state: a
+    # 0.02 rad step of one joint's reference, the arm's true angle over 0.4 s. What the closed form
+    # leaves out (one tick of latency, the velocity filter, friction) costs at most a fifth of the
+    # step; a loop announced in Hz instead of rad/s, or with ζ off by half, misses by far more.
+    rig = Rig(robot, None, RigConfig(initial_deg=(0.0, 45.0, 30.0)), actuator=robot.preset(preset))
+    rig.enable()
+    rig.run(500)
+    info = rig.joint_info()
+    step = 0.02
+    target = [p / 2**28 for p in rig.controller.position]
+    target[joint] += step
+    start, base = rig.tick, rig.state[joint]
+    rig.command(start, (target[0], target[1], target[2]))
+    worst = 0.0
+    for _ in range(400):
+        rig.step()
+        t = (rig.tick - start) / rig.config.rate_hz
+        model = step * second_order_step(t, info.natural_frequency, info.damping)
+        worst = max(worst, abs(rig.state[joint] - base - model))
+    assert worst < 0.2 * step
+
+
+def test_telemetry_reports_each_joint_that_saturated_since_the_last(robot: Robot) -> None:
+    # A step of 1 rad on the shoulder asks for several amperes of a 1 A drive: its bit is set while
+    # the drive is at its limit, and clear once it holds. Each Telemetry's bits are the OR of the
+    # controller's per-tick saturation over the ticks since the previous Telemetry.
+    bench = Bench(robot, RigConfig(telemetry_ticks=5, initial_deg=(0.0, 20.0, 0.0)))
+    try:
+        seen: list[Telemetry] = []
+        bench.host.subscribe(lambda m: seen.append(m) if isinstance(m, Telemetry) else None)
+        bench.host.connect()
+        bench.host.enable()
+        bench.host.submit(bench.rig.tick + 30, (0.0, math.radians(20) + 1.0, 0.0), (0.0,) * 3, (0.0,) * 3)
+        per_tick: dict[int, int] = {}
+        for _ in range(1500):
+            tick = bench.rig.tick
+            bench.tick()
+            per_tick[tick] = bench.rig.controller.saturated if bench.rig.enabled else 0
+            bench.host.pump()
+        assert any(t.saturated == 0b010 for t in seen), "the shoulder saturated"
+        assert seen[-1].saturated == 0, "holding: nothing saturates"
+        for before, after in itertools.pairwise(seen):
+            expected = 0
+            for tick in range(before.tick + 1, after.tick + 1):
+                expected |= per_tick.get(tick, 0)
+            assert after.saturated == expected, (after.tick, after.saturated, expected)
+    finally:
+        bench.close()

@@ -11,17 +11,29 @@ import pytest
 from session_harness import Lockstep
 
 from protocol.errors import DeviceFaultError, SchemaMismatchError, TransportTimeoutError
+from protocol.limits import Limits
 from protocol.messages import (
+    PROTOCOL_VERSION,
+    Ack,
     Command,
     CommandCode,
     CommandResult,
     CommandStatus,
+    DeviceInfo,
     DeviceState,
     FaultCode,
+    FaultFlags,
+    FaultReport,
+    Heartbeat,
+    Hello,
+    JointInfo,
+    Message,
+    Reject,
     Setpoint,
+    StreamEnd,
 )
 from protocol.session import DeviceConfig, DeviceEndpoint, seq_diff
-from protocol.transport import CanTransport, SerialTransport
+from protocol.transport import CanTransport, SerialTransport, Transport
 from protocol.transport.pty import PtyPort
 
 _channels = itertools.count()
@@ -35,7 +47,8 @@ def pair(**kwargs: object) -> tuple[CanTransport, CanTransport]:
 @pytest.fixture
 def rig() -> Iterator[Lockstep]:
     host, device = pair()
-    rig = Lockstep(host, device, DeviceConfig(fifo_depth=8, watchdog_ticks=20, host_timeout_ticks=500))
+    # the watchdog above the harness's 50 ms host heartbeat, the host timeout above that
+    rig = Lockstep(host, device, DeviceConfig(fifo_depth=8, watchdog_ticks=120, host_timeout_ticks=500))
     yield rig
     host.close()
     device.close()
@@ -103,32 +116,86 @@ def test_sequence_numbers_wrap() -> None:
         device.close()
 
 
-def test_watchdog_fires_at_its_timeout(rig: Lockstep) -> None:
+def test_watchdog_fires_when_the_host_falls_silent_while_streaming(rig: Lockstep) -> None:
     connect(rig)
-    last_target = rig.now + 10
-    for k in range(5):
-        rig.host.submit(last_target - 4 + k, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3)
+    for k in range(5):  # far ahead: the stream is still running when the host goes quiet
+        rig.host.submit(rig.now + 450 + k, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3)
+    rig.run(5)
+    assert rig.device.state is DeviceState.STREAMING
+    deadline = rig.device.watchdog_deadline
+    assert deadline is not None
     fired = None
-    for _ in range(200):
-        rig.tick()
-        try:
-            rig.host.pump()
-        except DeviceFaultError as exc:
-            assert exc.code == FaultCode.WATCHDOG
+    for _ in range(300):
+        rig.tick()  # the host says nothing at all: no setpoint, no heartbeat
         if fired is None and rig.device.state is DeviceState.FAULT:
             fired = rig.now - 1  # the tick whose service latched it
-    assert len(rig.applied) == 5
-    deadline = last_target + rig.config.watchdog_ticks
     assert fired is not None and deadline <= fired <= deadline + 1
-    assert rig.device.faults == 1 << FaultCode.WATCHDOG
-    # latched: setpoints are refused until cleared, and the fault is reported on reconnection
+    assert rig.device.faults == FaultFlags.WATCHDOG and rig.applied == []
+    # latched: setpoints are refused until cleared, and the fault is reported on reconnection,
+    # with the silence it latched on as its detail
+    reports: list[FaultReport] = []
+    rig.host.subscribe(lambda m: reports.append(m) if isinstance(m, FaultReport) else None)
     info = rig.host.connect()
-    assert info.state is DeviceState.FAULT and info.faults == 1 << FaultCode.WATCHDOG
+    assert info.state is DeviceState.FAULT and info.faults == FaultFlags.WATCHDOG
     rig.run(2, pump=False)
     with pytest.raises(DeviceFaultError, match="watchdog"):
         rig.host.pump()
+    # the latch's own report (still on the link) and the handshake's, both with the same detail
+    assert {(r.code, r.detail) for r in reports} == {(FaultCode.WATCHDOG, rig.config.watchdog_ticks)}
     assert rig.host.clear_fault().state is DeviceState.HOLDING
-    assert rig.device.faults == 0
+    assert rig.device.faults == FaultFlags.NONE
+
+
+def test_a_heartbeating_host_keeps_the_watchdog_away(rig: Lockstep) -> None:
+    connect(rig)
+    rig.host.submit(rig.now + 300, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3)
+    rig.run(290)  # beyond the watchdog's 120 ticks, with only heartbeats from the host
+    assert rig.device.state is DeviceState.STREAMING and rig.device.faults == FaultFlags.NONE
+
+
+def test_a_stream_that_runs_dry_ends_in_holding_without_a_fault(rig: Lockstep) -> None:
+    connect(rig)
+    first = rig.now + 5
+    for k in range(5):
+        rig.host.submit(first + 2 * k, (0.01 * k, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3)
+    ends: list[StreamEnd] = []
+    rig.host.subscribe(lambda m: ends.append(m) if isinstance(m, StreamEnd) else None)
+    states = []
+    for _ in range(rig.config.host_timeout_ticks // 2):  # long past every watchdog
+        rig.run(1)
+        states.append((rig.now - 1, rig.device.state))
+    last_target = first + 8
+    assert [sp.seq for sp in rig.applied] == [0, 1, 2, 3, 4]
+    # streaming up to the last setpoint's target tick, holding from its end on, no fault
+    assert {s for t, s in states if first <= t < last_target} == {DeviceState.STREAMING}
+    assert {s for t, s in states if t >= last_target} == {DeviceState.HOLDING}
+    assert rig.device.faults == FaultFlags.NONE and rig.host.fault is None
+    assert ends == [StreamEnd(last_target, 4, 5)]
+    assert rig.host.stream_ends == 1 and rig.host.applied == 5 and rig.device.streams_ran_dry == 1
+
+
+def test_a_setpoint_after_the_end_starts_a_new_stream_in_sequence(rig: Lockstep) -> None:
+    connect(rig)
+    rig.host.submit(rig.now + 3, (0.1, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3)
+    rig.run(10)
+    assert rig.device.state is DeviceState.HOLDING and rig.host.stream_ends == 1
+    rig.host.submit(rig.now + 3, (0.2, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3)
+    rig.run(2)  # the host sends it after this tick; the device takes it in at the next
+    assert rig.device.state is DeviceState.STREAMING  # no fence: the sequence went on
+    rig.run(10)
+    assert [(sp.seq, sp.position[0]) for sp in rig.applied] == [(0, 0.1), (1, 0.2)]
+    assert rig.host.stream_ends == 2 and rig.device.faults == FaultFlags.NONE
+
+
+def test_a_setpoint_whose_target_tick_has_passed_is_applied_at_once(rig: Lockstep) -> None:
+    connect(rig)
+    rig.run(20)
+    rig.host.submit(rig.now - 10, (0.3, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3)
+    rig.host.pump()  # sent now; the device takes it in the tick it arrives
+    arrival = rig.now
+    rig.run(1)
+    assert [sp.seq for sp in rig.applied] == [0] and rig.device.faults == FaultFlags.NONE
+    assert rig.host.last_stream_end is not None and rig.host.last_stream_end.tick == arrival
 
 
 def test_out_of_range_setpoint_is_rejected_never_applied() -> None:
@@ -157,7 +224,7 @@ def test_out_of_range_setpoint_is_rejected_never_applied() -> None:
 def test_host_lost_latches(rig: Lockstep) -> None:
     connect(rig)
     rig.run(rig.config.host_timeout_ticks + 2, pump=False)  # the host falls silent
-    assert rig.device.faults == 1 << FaultCode.HOST_LOST
+    assert rig.device.faults == FaultFlags.HOST_LOST
     assert rig.device.state is DeviceState.FAULT
 
 
@@ -216,12 +283,12 @@ def test_a_repeated_command_runs_once() -> None:
         endpoint.latch(FaultCode.OVERCURRENT)
         host.send(Command(CommandCode.CLEAR_FAULT, 2))  # the same command again (a retry, a duplicate)
         endpoint.service(3)
-        assert endpoint.faults == 1 << FaultCode.OVERCURRENT, "a repeat must not run again"
+        assert endpoint.faults == FaultFlags.OVERCURRENT, "a repeat must not run again"
         replies = [m for m in iter(lambda: host.recv(0.05), None) if isinstance(m, CommandResult)]
         assert [r.seq for r in replies] == [1, 2, 2]  # the repeat is answered from the stored result
         host.send(Command(CommandCode.CLEAR_FAULT, 1))  # an older one delivered late: ignored
         endpoint.service(4)
-        assert endpoint.faults == 1 << FaultCode.OVERCURRENT
+        assert endpoint.faults == FaultFlags.OVERCURRENT
     finally:
         host.close()
         device.close()
@@ -240,7 +307,7 @@ def test_a_stale_fault_does_not_survive_a_new_session(rig: Lockstep) -> None:
     rig.run(3, pump=False)
     with pytest.raises(DeviceFaultError):
         rig.host.pump()
-    rig.device.faults = 0  # cleared out of band (a power cycle)
+    rig.device.faults = FaultFlags.NONE  # cleared out of band (a power cycle)
     rig.device.state = DeviceState.HOLDING
     info = rig.host.connect()
     assert info.faults == 0
@@ -257,5 +324,152 @@ def test_stop_then_a_new_stream_starts_cleanly(rig: Lockstep) -> None:
     assert result.next_seq == rig.device.expected_seq  # the host goes on from where the device is
     for k in range(5):
         rig.host.submit(rig.now + 5 + k, (1.0 + 0.001 * k, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3)
-    rig.run(20)  # all due, and within the watchdog's 20 ticks after the last
+    rig.run(20)  # all due: the stream ran dry
     assert [round(sp.position[0], 3) for sp in rig.applied] == [1.0, 1.001, 1.002, 1.003, 1.004]
+
+
+class AckEater(Transport):
+    """A device link that loses the device's Acks while ``eating`` (a fault injector for one case)."""
+
+    def __init__(self, inner: CanTransport) -> None:
+        super().__init__(inner.node_id)
+        self.inner = inner
+        self.eating = False
+
+    def _send_raw(self, message: Message) -> None:
+        if not (self.eating and isinstance(message, Ack)):
+            self.inner.send(message)
+
+    def _recv_raw(self, timeout: float) -> list[Message]:
+        message = self.inner.recv(timeout)
+        return [] if message is None else [message]
+
+    def _close_raw(self) -> None:
+        self.inner.close()
+
+
+def test_a_host_left_without_credit_by_lost_acks_gets_it_back() -> None:
+    # FIFO of 4: the host sends 4 setpoints, which are acknowledged on arrival (credit still 4);
+    # the acks sent as they are applied, which raise the credit, are all lost. Nothing is in flight
+    # to retransmit: only the ack the device sends with every heartbeat gives the credit back.
+    host, device = pair()
+    link = AckEater(device)
+    config = DeviceConfig(fifo_depth=4, watchdog_ticks=1000, host_timeout_ticks=5000, heartbeat_ticks=50)
+    rig = Lockstep(host, link, config)
+    try:
+        connect(rig)
+        start = rig.now + 40
+        for k in range(8):
+            rig.host.submit(start + k, (0.001 * k, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3)
+        rig.run(30)
+        assert rig.host.acked == 4 and rig.host.in_flight == 0 and rig.applied == []
+        link.eating = True
+        rig.run(20)  # the first four are applied; every ack about it is lost
+        link.eating = False
+        assert [sp.seq for sp in rig.applied] == [0, 1, 2, 3] and rig.host.acked == 4
+        rig.run(2 * config.heartbeat_ticks)
+        assert [sp.seq for sp in rig.applied] == list(range(8)), "credit came back with a heartbeat's ack"
+    finally:
+        host.close()
+        link.close()
+
+
+def test_refusals_answer_and_latch_as_the_document_says() -> None:
+    # docs/PROTOCOL.md, "Refusals and faults", row by row, as a scripted exchange with the endpoint.
+    host, device = pair()
+    limits = Limits.from_radians([(-1.0, 1.0)] * 3, 2.0)
+    config = DeviceConfig(fifo_depth=2, watchdog_ticks=60000, host_timeout_ticks=60000)
+    ep = DeviceEndpoint(device, config, joint_info=limits.to_joint_info())
+    tick = [0]
+
+    def send(*messages: Message) -> list[Message]:
+        for m in messages:
+            host.send(m)
+        tick[0] += 1
+        ep.service(tick[0])
+        return [m for m in iter(lambda: host.recv(0.05), None) if not isinstance(m, Heartbeat | Ack)]
+
+    def setpoint(seq: int, position: float = 0.0, velocity: float = 0.0, joints: int = 3) -> Setpoint:
+        return Setpoint(seq, 10_000, (position,) * joints, (velocity,) * joints, (0.0,) * joints)
+
+    command_seq = [0]
+
+    def command(code: CommandCode) -> CommandResult:
+        command_seq[0] += 1
+        (result,) = [m for m in send(Command(code, command_seq[0])) if isinstance(m, CommandResult)]
+        return result
+
+    try:
+        replies = send(Hello(PROTOCOL_VERSION ^ 0x80, ep.transport.fingerprint, 7))  # another version
+        assert [type(m) for m in replies] == [DeviceInfo] and ep.session is None
+        send(Hello(PROTOCOL_VERSION, ep.transport.fingerprint, 7))
+        assert send(setpoint(0)) == [Reject(0, FaultCode.NOT_ENABLED)] and ep.faults == FaultFlags.NONE
+        command(CommandCode.ENABLE)
+        # wrong joint count: refused, latched, detail = its seq
+        assert send(setpoint(0, joints=2)) == [
+            Reject(0, FaultCode.BAD_SETPOINT), FaultReport(tick[0], FaultCode.BAD_SETPOINT, 1, 0)
+        ]  # fmt: skip
+        ep.latch(FaultCode.OVERCURRENT)
+        # while in FAULT: the lowest latched code, nothing new latched
+        assert send(setpoint(0))[-1:] == [Reject(0, FaultCode.BAD_SETPOINT)]
+        assert ep.faults == FaultFlags.BAD_SETPOINT | FaultFlags.OVERCURRENT
+        assert command(CommandCode.ENABLE).status is CommandStatus.REFUSED
+        seq = command(CommandCode.CLEAR_FAULT).next_seq
+        # the FIFO full: the one beyond the credit is refused and latches FIFO_OVERFLOW
+        replies = send(setpoint(seq), setpoint(seq + 1), setpoint(seq + 2))
+        assert replies[0] == Reject(seq + 2, FaultCode.FIFO_OVERFLOW)
+        assert replies[1] == FaultReport(tick[0], FaultCode.FIFO_OVERFLOW, 1, seq + 2)
+        seq = command(CommandCode.CLEAR_FAULT).next_seq
+        assert send(setpoint(seq, position=1.1))[0] == Reject(seq, FaultCode.POSITION_LIMIT)
+        seq = command(CommandCode.CLEAR_FAULT).next_seq
+        assert send(setpoint(seq, velocity=-2.001))[0] == Reject(seq, FaultCode.VELOCITY_LIMIT)
+        assert ep.faults == FaultFlags.VELOCITY_LIMIT and ep.state is DeviceState.FAULT
+        # CLEAR_FAULT while DISABLED: faults cleared, still DISABLED; ENABLE then accepted
+        command(CommandCode.DISABLE)
+        assert ep.faults == FaultFlags.VELOCITY_LIMIT and ep.state is DeviceState.DISABLED
+        result = command(CommandCode.CLEAR_FAULT)
+        assert result.state is DeviceState.DISABLED and ep.faults == FaultFlags.NONE
+        assert command(CommandCode.ENABLE).state is DeviceState.HOLDING
+    finally:
+        host.close()
+        device.close()
+
+
+def test_subscribers_get_every_message_until_they_unsubscribe(rig: Lockstep) -> None:
+    got: list[Message] = []
+    unsubscribe = rig.host.subscribe(got.append)
+    rig.host.connect()
+    assert {DeviceInfo, JointInfo, Heartbeat} <= {type(m) for m in got}
+    unsubscribe()
+    unsubscribe()  # a second call does nothing
+    count = len(got)
+    rig.run(300)
+    assert len(got) == count
+
+
+def test_a_silent_device_error_says_what_to_check(rig: Lockstep) -> None:
+    connect(rig)
+    rig.clock.now += 10.0
+    with pytest.raises(TransportTimeoutError) as err:
+        rig.host.pump()
+    text = str(err.value)
+    for hint in ("silent for", "controller is running", "CAN virtual:session-", "node id is 1", "bit rate"):
+        assert hint in text, text
+
+
+def test_no_answer_names_the_node_ids_that_did_answer() -> None:
+    # The controller is node 5; the host asks node 1: no reply, and the error says node 5 was heard.
+    channel = f"session-{os.getpid()}-{next(_channels)}"
+    host = CanTransport.open(channel=channel, node_id=1)
+    device = CanTransport.open(channel=channel, node_id=5)
+    rig = Lockstep(host, device, DeviceConfig(node_id=5))
+    rig.host.retries = 2
+    try:
+        with pytest.raises(TransportTimeoutError) as err:
+            rig.host.connect()
+        text = str(err.value)
+        assert "no reply to Hello after 3 tries" in text and "node id is 1" in text
+        assert "frames from node id 5 did arrive" in text, text
+    finally:
+        host.close()
+        device.close()

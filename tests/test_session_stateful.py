@@ -7,11 +7,16 @@ duplicate, reorder, delay and corrupt in both directions. Whatever the schedule:
 - every setpoint the device applies was submitted, and they are applied at most once, in order;
 - the host never overruns the device's credit (FIFO_OVERFLOW never latches) and never sends a
   malformed setpoint (BAD_SETPOINT never latches);
-- the watchdog fires no earlier than its deadline and within one tick after it;
+- the watchdog fires exactly at its deadline (the host's last message + its timeout), and only
+  while streaming;
+- a stream that runs dry ends by itself: HOLDING, no fault, at the tick its last setpoint was
+  applied with nothing queued behind it;
 - STOP and CLEAR_FAULT end a stream under loss too: what was pending is dropped, never applied
   later, and the next stream starts cleanly;
-- at the end, everything submitted since the last STOP or CLEAR_FAULT has been applied, or the
-  session ended in a fault that the host was told about.
+- at the end (the link heals after a while: a stream under heavy loss may crawl, no longer
+  faulting, since a late host is not a silent one), everything submitted since the last STOP or
+  CLEAR_FAULT has been applied and the device holds without a fault (and the host learns that it
+  holds), or the session ended in a fault that the host was told about.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, pr
 from session_harness import Lockstep
 
 from protocol.errors import DeviceFaultError
-from protocol.messages import DeviceState, FaultCode
+from protocol.messages import DeviceState, FaultFlags
 from protocol.session import DeviceConfig
 from protocol.transport import CanTransport, SerialTransport
 from protocol.transport.faults import FaultPlan, FaultyBus, FaultyPort
@@ -77,9 +82,9 @@ class SessionMachine(RuleBasedStateMachine):
         return self.rig
 
     @precondition(lambda self: not self.faulted)
-    @rule(count=st.integers(1, 12), spacing=st.integers(0, 3))
-    def submit(self, count: int, spacing: int) -> None:
-        start = max(self.r.now + 2, self.last_target + 1)
+    @rule(count=st.integers(1, 12), spacing=st.integers(0, 3), lead=st.sampled_from([0, 0, 0, 300]))
+    def submit(self, count: int, spacing: int, lead: int) -> None:
+        start = max(self.r.now + 2, self.last_target + 1) + lead
         for k in range(count):
             target = start + k * spacing
             position = 0.001 * len(self.submitted)
@@ -114,27 +119,45 @@ class SessionMachine(RuleBasedStateMachine):
 
     @rule(ticks=st.integers(100, 300))
     def pause(self, ticks: int) -> None:
-        """A long run without new setpoints: the stream may stop long enough for the watchdog."""
+        """A long run without new setpoints: the stream runs dry and the device holds."""
         self.run(ticks)
+
+    @rule(ticks=st.integers(100, 250))
+    def silence(self, ticks: int) -> None:
+        """The host says nothing at all for a while: a stream still running meets the watchdog."""
+        for _ in range(ticks):
+            self.step(pump=False)
 
     @rule()
     def release_delayed(self) -> None:
         for injector in self.injectors:
             injector.release()
 
-    def step(self) -> None:
+    def step(self, pump: bool = True) -> None:
         rig = self.r
-        before = rig.device.state
-        deadline = max(rig.device._last_rx_tick, rig.device._last_target_tick) + CONFIG.watchdog_ticks
+        device = rig.device
+        before = device.state
+        deadline = device.watchdog_deadline
+        dry, faults, applied = device.streams_ran_dry, device.faults, len(rig.applied)
         tick = rig.now
         rig.tick()
-        if before is DeviceState.STREAMING and rig.device.faults & (1 << FaultCode.WATCHDOG):
-            assert deadline <= tick <= deadline + 1, f"watchdog fired at {tick}, deadline {deadline}"
+        if before is DeviceState.STREAMING and device.faults & FaultFlags.WATCHDOG:
+            assert deadline == tick, f"watchdog fired at {tick}, deadline {deadline}"
             event("watchdog fired while streaming")
-        assert not rig.device.faults & (1 << FaultCode.FIFO_OVERFLOW), "the host overran its credit"
-        assert not rig.device.faults & (1 << FaultCode.BAD_SETPOINT)
-        if rig.device.faults:
+        if device.streams_ran_dry != dry:
+            # the FIFO ran dry in this tick's take: holding at the last setpoint taken, no fault
+            assert device.streams_ran_dry == dry + 1 and not device.fifo
+            assert device.state is DeviceState.HOLDING and device.faults == faults
+            assert len(rig.applied) > applied and rig.applied[-1].target_tick <= tick
+            event("stream ran dry")
+        elif before is DeviceState.STREAMING:
+            assert device.state is not DeviceState.HOLDING, "only a dry FIFO ends a stream by itself"
+        assert not device.faults & FaultFlags.FIFO_OVERFLOW, "the host overran its credit"
+        assert not device.faults & FaultFlags.BAD_SETPOINT
+        if device.faults:
             self.faulted = True
+        if not pump:
+            return
         try:
             rig.host.pump()
         except DeviceFaultError:
@@ -165,9 +188,12 @@ class SessionMachine(RuleBasedStateMachine):
             def complete() -> bool:
                 return set(range(self.epoch, len(self.submitted))) <= set(self.applied_indices())
 
-            for _ in range(20_000):
+            for k in range(20_000):
                 if self.faulted or complete():
                     break
+                if k == 5_000:  # the link heals: a slow stream is not a stuck one
+                    for injector in self.injectors:
+                        injector.impairer.plan = FaultPlan()
                 if self.r.now % 50 == 0:
                     self.release_delayed()
                 self.step()
@@ -182,6 +208,14 @@ class SessionMachine(RuleBasedStateMachine):
                 assert self.r.host.fault is not None or self.r.host.device_state is DeviceState.FAULT
             else:
                 assert complete(), "everything submitted since the last stop was applied"
+                assert self.r.device.state is DeviceState.HOLDING, "a finished stream holds, no fault"
+                for _ in range(5_000):  # and the host is told (StreamEnd, or a heartbeat if that was lost)
+                    if self.faulted or self.r.host.device_state is DeviceState.HOLDING:
+                        break
+                    if self.r.now % 50 == 0:
+                        self.release_delayed()
+                    self.step()
+                assert self.faulted or self.r.host.device_state is DeviceState.HOLDING
             self.applied_exactly_once_in_order()
         finally:
             self.close()

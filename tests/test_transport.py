@@ -24,6 +24,7 @@ from protocol.messages import (
     CommandCode,
     DeviceState,
     FaultCode,
+    FaultFlags,
     FaultReport,
     Heartbeat,
     Message,
@@ -37,11 +38,11 @@ _channels = itertools.count()
 
 SAMPLES: list[Message] = [
     Setpoint(7, 1234, (0.1, -0.2, 0.3), (1.0, -1.0, 0.5), (0.01, 0.02, -0.03)),
-    Ack(8, 40, 7, 25, AckFlags.GAP),
-    Heartbeat(99, DeviceState.STREAMING, 0),
+    Ack(12, 40, 8, AckFlags.GAP),
+    Heartbeat(99, DeviceState.STREAMING, FaultFlags.NONE),
     Command(CommandCode.ENABLE, 1),
     FaultReport(1000, FaultCode.WATCHDOG, 1, 0),
-    Telemetry(5, 1.25, (1.0, 2.0, 3.0), (0.5, 0.0, -0.5), (0.1, 0.2, 0.3)),
+    Telemetry(5, 1.25, 0b101, (1.0, 2.0, 3.0), (0.5, 0.0, -0.5), (0.1, 0.2, 0.3)),
     AnalyzerReading(50, 0.75, 12.5, 3.0, AnalyzerFlags.OVER_RANGE),
 ]
 
@@ -179,7 +180,7 @@ def test_cantools_decodes_captured_frames_like_we_do(can_pair: tuple[CanTranspor
         assert decoded[j]["velocity"] == pytest.approx(sp.velocity[j], abs=1e-12)
         assert decoded[j]["torque"] == pytest.approx(sp.torque[j], abs=1e-12)
     assert decoded[3]["seq"] == sp.seq and decoded[3]["target_tick"] == sp.target_tick
-    assert decoded[4] == {"next_seq": 8, "credit_limit": 40, "last_applied": 7, "free": 25, "flags": 1}
+    assert decoded[4] == {"next_seq": 12, "credit_limit": 40, "applied": 8, "flags": 1}
     assert decoded[5] == {"tick": 99, "state": int(DeviceState.STREAMING), "faults": 0}
     assert decoded[6] == {"tick": 1000, "code": int(FaultCode.WATCHDOG), "active": 1, "detail": 0}
     assert [m.name for m in db.messages if m.frame_id == captured[0].arbitration_id] == ["SetpointJoint0"]  # type: ignore[union-attr]

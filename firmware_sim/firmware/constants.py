@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 from firmware_sim.errors import SimConfigError
 from protocol.fixed import Fixed
+from protocol.limits import Limits
 from protocol.messages import ANGLE, TORQUE, VELOCITY
 from protocol.robot import Actuator, Robot
 
@@ -39,6 +40,7 @@ __all__ = [
     "WIRE_VELOCITY_PER_RAD_S",
     "FirmwareConstants",
     "build_constants",
+    "holding_tolerance",
     "sine_table",
 ]
 
@@ -49,12 +51,6 @@ def counts_per_unit(kind: Fixed) -> int:
     if not math.isclose(counts * kind.scale, 1.0, rel_tol=1e-12):
         raise SimConfigError(f"the wire scale {kind.scale!r} {kind.unit} is not 1/integer")
     return counts
-
-
-def wire_ceiling(value: float, kind: Fixed) -> float:
-    """``value`` rounded up to the wire's resolution: a limit as a setpoint can carry it (a host that
-    moves at exactly the limit sends the nearest wire count, which may lie just above it)."""
-    return math.ceil(value / kind.scale - 1e-9) * kind.scale
 
 
 # The setpoint's wire scales (protocol.messages), as the integers the firmware divides by.
@@ -72,6 +68,27 @@ def q(value: float, bits: int) -> int:
             "the robot or actuator is outside what the firmware represents"
         )
     return raw
+
+
+def holding_tolerance(robot: Robot, actuator: Actuator, natural_frequency: float) -> float:
+    """How far (rad) beyond a limit the device may report a joint it holds there: one encoder count
+    (positions are whole counts, floor of the true angle) plus the widest the loop lets a joint rest
+    from its reference. At rest the loop's restoring torque is M_jj·ωn²·e (computed torque scales
+    the PD law by the inertia) and Coulomb friction can hold against up to τc of it, so the joint
+    rests within τc / (ωn² · M_jj); the bound takes the smallest diagonal inertia any joint has at
+    any pose (the base joint's rotor alone, with the arm vertical). Raises :class:`SimConfigError`
+    when that inertia is zero and friction nonzero: no bound exists."""
+    count = 2 * math.pi / actuator.counts_per_joint_rev
+    inertia = actuator.reflected_inertia  # M00 at ρ = 0; M11 and M22 are never smaller
+    friction = actuator.coulomb_nm
+    if friction == 0:
+        return count
+    if inertia <= 0:
+        raise SimConfigError(
+            "the base joint has no inertia with the arm vertical (rotor inertia 0): the position loop "
+            "cannot hold it against Coulomb friction, so no holding tolerance can be stated"
+        )
+    return count + friction / (natural_frequency**2 * inertia)
 
 
 def sine_table(bits: int = 10) -> tuple[int, ...]:
@@ -110,11 +127,24 @@ class FirmwareConstants:
     inv_supply_q16: int
     max_duty_q15: int
     current_limit_q24: int
-    # limits and the hold manoeuvre
-    position_min_q28: tuple[int, int, int]
-    position_max_q28: tuple[int, int, int]
-    velocity_limit_q16: int
+    # limits, in the setpoint's wire counts and compared with them (protocol.limits): ANGLE counts
+    # (inclusive, rounded outward), the tolerance beyond them, and VELOCITY counts on |v|
+    position_min_wire: tuple[int, int, int]
+    position_max_wire: tuple[int, int, int]
+    position_tolerance_wire: int
+    velocity_limit_wire: int
+    # the hold manoeuvre
     hold_decel_q16_per_tick: int
+
+    @property
+    def limits(self) -> Limits:
+        """The limit fields as the protocol's :class:`~protocol.limits.Limits`."""
+        return Limits(
+            self.position_min_wire,
+            self.position_max_wire,
+            self.position_tolerance_wire,
+            self.velocity_limit_wire,
+        )
 
 
 def build_constants(
@@ -136,6 +166,17 @@ def build_constants(
         raise SimConfigError(f"ωn·T = {wn / rate_hz:.2f}: too fast a loop for {rate_hz} Hz (keep it ≤ 0.2)")
     lim = robot.limits
     rad_per_count = 2 * math.pi / a.counts_per_joint_rev
+    try:
+        limits = Limits.from_radians(
+            [
+                (math.radians(lo), math.radians(hi))
+                for lo, hi in (lim.theta0_deg, lim.theta1_deg, lim.theta2_deg)
+            ],
+            lim.velocity_rad_s,
+            holding_tolerance(robot, a, wn),
+        )
+    except ValueError as exc:
+        raise SimConfigError(f"the joint limits do not fit the setpoint's wire fields: {exc}") from exc
     # The finest Q format for rad/count that fits int32 (Q44 for a fine motor-side encoder, coarser
     # for an output-side one of 4096 counts): at least 12 bits of it are kept either way.
     position_shift = 16
@@ -164,12 +205,9 @@ def build_constants(
         inv_supply_q16=q(1 / a.supply_v, 16),
         max_duty_q15=q(a.max_duty, 15) - (1 if a.max_duty == 1.0 else 0),
         current_limit_q24=q(a.current_limit_a, 24),
-        position_min_q28=tuple(
-            q(math.radians(r[0]), 28) for r in (lim.theta0_deg, lim.theta1_deg, lim.theta2_deg)
-        ),  # type: ignore[arg-type]
-        position_max_q28=tuple(
-            q(math.radians(r[1]), 28) for r in (lim.theta0_deg, lim.theta1_deg, lim.theta2_deg)
-        ),  # type: ignore[arg-type]
-        velocity_limit_q16=q(wire_ceiling(lim.velocity_rad_s, VELOCITY), 16),
+        position_min_wire=limits.position_min,  # type: ignore[arg-type]
+        position_max_wire=limits.position_max,  # type: ignore[arg-type]
+        position_tolerance_wire=limits.tolerance,
+        velocity_limit_wire=limits.velocity,
         hold_decel_q16_per_tick=q(hold_deceleration / rate_hz, 16),
     )
