@@ -70,6 +70,7 @@ def fuzz(n: int, seed: int = 0, robot: Robot | None = None) -> FuzzReport:
     guard = Rig(robot, None)  # its validator: joint and velocity limits
     lim = robot.limits
     bounds = [tuple(math.radians(v) for v in r) for r in (lim.theta0_deg, lim.theta1_deg, lim.theta2_deg)]
+    slack = guard.limits.tolerance_rad + 1e-6  # the tolerance the device accepts, and one wire count
     report = FuzzReport()
 
     def on_accept(sp: Setpoint) -> None:
@@ -77,7 +78,7 @@ def fuzz(n: int, seed: int = 0, robot: Robot | None = None) -> FuzzReport:
         for j in range(3):
             lo, hi = bounds[j]
             if (
-                not lo - 1e-6 <= sp.position[j] <= hi + 1e-6
+                not lo - slack <= sp.position[j] <= hi + slack
                 or abs(sp.velocity[j]) > lim.velocity_rad_s + VELOCITY.scale / 2
             ):
                 report.violations.append(f"accepted out-of-limit setpoint {sp}")
