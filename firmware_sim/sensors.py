@@ -4,8 +4,8 @@ The encoder counts ``encoder_counts_per_rev`` per revolution of the motor (defau
 the motor shaft, × gear ratio 100 = 409,600 counts per joint revolution, 15 µrad) or of the output
 (STS3215: a 12-bit magnetic encoder at the joint, 1.5 mrad). It reports whole counts, floor of the
 true angle: a joint resting a hair below a limit reads a whole count below it, one reason the
-device accepts setpoints a tolerance beyond its limits (:mod:`protocol.limits`). The current ADC has ``current_adc_bits`` over ±``current_adc_range_a``, rounding, and
-clips at full scale.
+device accepts setpoints a tolerance beyond its limits (:mod:`protocol.limits`). The current ADC
+has ``current_adc_bits`` over ±``current_adc_range_a``, rounding, and clips at full scale.
 """
 
 from __future__ import annotations
