@@ -173,7 +173,7 @@ def stream(
 
             return check
 
-        # stream to the end, then stop well within the watchdog, then keep measuring while it holds
+        # stream to the end (the device then holds by itself), stop, keep measuring while it holds
         client.wait_until(reached(end + round(0.01 * rate)), timeout=timeout_s)
         submitted = client.submitted - first
         client.stop()  # the stream has run dry by now (the device holds); this also fences it off
