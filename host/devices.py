@@ -25,7 +25,6 @@ from host.errors import StreamError
 from host.streaming import PathSamples, move_to, stream
 from host.trajectory import Trajectory
 from protocol.errors import ProtocolError
-from protocol.messages import FAULT_TEXT, FaultCode
 from protocol.robot import Robot
 from protocol.session import DeviceConfig, HostClient
 from protocol.transport.base import Transport
@@ -167,9 +166,8 @@ class LinkedController(Controller):
             client = HostClient(transport)
             info = client.connect()
             if info.faults:
-                names = [FAULT_TEXT[c] for c in FaultCode if c and info.faults & (1 << c)]
                 client.clear_fault()
-                log.warning("the controller had latched: %s (cleared)", "; ".join(names))
+                log.warning("the controller had latched: %s (cleared)", info.faults.text())
             client.enable()
             self.client = client
         except BaseException:
