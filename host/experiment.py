@@ -138,13 +138,16 @@ def saving_pct(
     summaries: list[PathSummary], late: list[str], *, copper: bool = False, baseline: str = BASELINE
 ) -> float | None:
     """The first path's saving against ``baseline`` (percent), in supply energy or in copper loss;
-    ``None`` if either is missing or late, or the first is the baseline."""
+    ``None`` if either is missing, late or not followed within its tracking bound, or the first is
+    the baseline."""
     by = {s.method: s for s in summaries}
     if not summaries:
         return None
     main = summaries[0].method
     if baseline not in by or main == baseline or main in late or baseline in late:
         return None
+    if by[main].tracking_ok is False or by[baseline].tracking_ok is False:
+        return None  # a saving computed from a path that was not followed is not a saving
     if copper:
         return 100.0 * (1.0 - by[main].copper_loss_j / by[baseline].copper_loss_j)
     return 100.0 * (1.0 - by[main].energy_j / by[baseline].energy_j)

@@ -14,7 +14,7 @@ import numpy as np
 from host.experiment import BASELINE, Comparison, saving_pct
 from host.streaming import HOLD_S, PathSummary
 
-__all__ = ["Report", "paths_json", "paths_table", "report_of"]
+__all__ = ["Report", "not_followed", "paths_json", "paths_table", "report_of", "summary_json"]
 
 
 @dataclass(frozen=True)
@@ -71,6 +71,10 @@ def paths_table(report: Report) -> list[str]:
     for s, m in zip(report.summaries, report.moves, strict=True):
         moves = "—" if m is None else str(m)
         late = "  late: not compared" if s.method in report.late else ""
+        if s.tracking_ok is False:
+            late += f"  NOT FOLLOWED (bound {np.degrees(s.tracking_bound_rad):.2f}°)"
+        if s.saturated_s > 0:
+            late += f"  saturated {s.saturated_s:.2f} s"
         lines.append(
             f"{s.method:<11}{moves:>6}{s.duration_s:>9.3f}s{s.energy_j:>13.4f} J{s.copper_loss_j:>11.4f} J"
             f"{np.degrees(s.max_tracking_error_rad):>10.3f}°{late}"
@@ -96,3 +100,14 @@ def paths_table(report: Report) -> list[str]:
             f"{math.ceil(slow.duration_s * 100 - 1e-9) / 100:.2f} compares it)"
         )
     return lines
+
+
+def not_followed(report: Report) -> list[str]:
+    """One sentence per path the arm did not follow within its tracking bound."""
+    return [
+        f"{s.method} did not follow its path: max tracking error {np.degrees(s.max_tracking_error_rad):.2f}° "
+        f"> bound {np.degrees(s.tracking_bound_rad):.2f}°"
+        + (f", the actuators saturated for {s.saturated_s:.2f} s" if s.saturated_s > 0 else "")
+        for s in report.summaries
+        if s.tracking_ok is False
+    ]

@@ -9,6 +9,7 @@ same function from a recording, so the two agree exactly.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -17,10 +18,20 @@ import numpy as np
 from host.errors import StreamError
 from host.trajectory import Trajectory
 from protocol.errors import ProtocolError
-from protocol.messages import AnalyzerReading, Message, Telemetry
+from protocol.messages import AnalyzerReading, JointInfo, Message, Telemetry
 from protocol.session import HostClient
 
-__all__ = ["HOLD_S", "PathSamples", "PathSummary", "StreamError", "move_to", "stream", "summarize"]
+__all__ = [
+    "HOLD_S",
+    "PathSamples",
+    "PathSummary",
+    "StreamError",
+    "interpolation_error",
+    "move_to",
+    "stream",
+    "summarize",
+    "tracking_bound",
+]
 
 # After a path's last setpoint the arm is stopped and the measurement goes on for this long while
 # it holds: every path's energy window is its duration plus at least HOLD_S (s), rounded up to
@@ -52,6 +63,37 @@ class PathSamples:
     submitted: int = 0
     applied: int = 0
     retransmissions: int = 0
+    tracking_bound_rad: float = math.nan  # the error the loop stays within if it follows (tracking_bound)
+
+
+def tracking_bound(info: JointInfo | None, *, acceleration_limit: float, velocity_limit: float,
+                   control_rate_hz: float) -> float:  # fmt: skip
+    """The largest tracking error (rad) of a device that follows a trajectory under these limits,
+    from the position loop it announces (NaN if it announces none).
+
+    The computed-torque loop's error obeys ë + 2ζωn ė + ωn² e = w, w the acceleration its model
+    misses. Critically damped or more (ζ ≥ 1) its impulse response is never negative, so
+    |e| ≤ max|w| / ωn² — and the worst a trajectory within the limits can make it miss is its whole
+    acceleration, ``acceleration_limit``. On top of that the loop lags by its latency plus the one
+    tick between sampling and telemetry, during which the arm moves at most ``velocity_limit``. An
+    error beyond this bound means the arm was not following: saturated, or too heavy for its motors.
+    """
+    if info is None or not (info.natural_frequency > 0) or not (info.damping >= 1.0):
+        return math.nan
+    lag_s = (info.latency_ticks + 1) / control_rate_hz
+    return acceleration_limit / info.natural_frequency**2 + velocity_limit * lag_s
+
+
+def interpolation_error(trajectory: Trajectory, every: int) -> float:
+    """How far (rad) the device's linear interpolation between every ``every``-th sample departs
+    from the trajectory: the reference the device follows at that stream rate."""
+    sent = trajectory.sample(every)
+    return float(
+        max(
+            np.max(np.abs(np.interp(trajectory.t, sent.t, sent.q[:, j]) - trajectory.q[:, j]), initial=0.0)
+            for j in range(trajectory.q.shape[1])
+        )
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,6 +106,15 @@ class PathSummary:
     max_tracking_error_rad: float
     setpoints: int
     applied: int
+    tracking_bound_rad: float = math.nan  # NaN: the device announced no loop to derive it from
+    saturated_s: float = 0.0  # time with some joint at its current or duty limit, while the plan ran
+
+    @property
+    def tracking_ok(self) -> bool | None:
+        """Whether the arm followed its path within the bound (``None``: no bound to judge by)."""
+        if math.isnan(self.tracking_bound_rad):
+            return None
+        return self.max_tracking_error_rad <= self.tracking_bound_rad
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -73,6 +124,9 @@ class PathSummary:
             "duration_s": self.duration_s,
             "window_s": self.window_s,
             "max_tracking_error_rad": self.max_tracking_error_rad,
+            "tracking_bound_rad": None if math.isnan(self.tracking_bound_rad) else self.tracking_bound_rad,
+            "tracking_ok": self.tracking_ok,
+            "saturated_s": self.saturated_s,
             "setpoints": self.setpoints,
             "applied": self.applied,
         }
@@ -98,8 +152,18 @@ def summarize(s: PathSamples) -> PathSummary:
     t = (s.telemetry_tick[moving] - s.start_tick) / s.rate_hz
     planned = np.stack([np.interp(t, s.planned_t, s.planned_q[:, j]) for j in range(3)], axis=1)
     error = float(np.max(np.abs(s.position[moving] - planned))) if len(t) else 0.0
+    saturated = s.saturated[moving] if len(s.saturated) == len(s.telemetry_tick) else np.zeros(0)
     return PathSummary(
-        s.method, energy, copper, float(s.planned_t[-1]), window_s, error, s.submitted, s.applied
+        s.method,
+        energy,
+        copper,
+        float(s.planned_t[-1]),
+        window_s,
+        error,
+        s.submitted,
+        s.applied,
+        s.tracking_bound_rad,
+        float(np.count_nonzero(saturated) * period),
     )
 
 
@@ -133,6 +197,13 @@ def stream(
     if info is None:
         raise StreamError("not connected")
     rate = float(info.control_rate_hz)
+    bound = tracking_bound(
+        client.joint_info,
+        acceleration_limit=trajectory.acceleration_limit,
+        velocity_limit=trajectory.velocity_limit,
+        control_rate_hz=rate,
+    )
+    _check_before_streaming(client, trajectory, every, bound, method)
     telemetry: list[Telemetry] = []
     readings: list[AnalyzerReading] = []
     device_tick = [-1]
@@ -213,7 +284,45 @@ def stream(
         submitted=submitted,
         applied=applied,
         retransmissions=client.retransmissions,
+        tracking_bound_rad=bound,
     )
+
+
+def _check_before_streaming(
+    client: HostClient, trajectory: Trajectory, every: int, bound: float, method: str
+) -> None:
+    """Refuse, before a setpoint is sent, a stream the device would reject or could not follow: a
+    setpoint beyond the limits it announced, or setpoints so far apart that its linear interpolation
+    between them leaves the trajectory by more than the tracking bound."""
+    limits = client.limits
+    if limits is not None:
+        for q, qd in zip(trajectory.q, trajectory.qd, strict=True):
+            code = limits.check((0.0, float(q[0]), float(q[1])), (0.0, float(qd[0]), float(qd[1])))
+            if code is not None:
+                raise StreamError(
+                    f"{method}: refused before streaming: the trajectory reaches θ = "
+                    f"({math.degrees(q[0]):.3f}°, {math.degrees(q[1]):.3f}°) at {math.degrees(qd[0]):.1f}, "
+                    f"{math.degrees(qd[1]):.1f} °/s, beyond the limits the device announced"
+                )
+    if math.isnan(bound):
+        return
+    departs = interpolation_error(trajectory, every)
+    if departs > bound:
+        rate = trajectory.rate_hz / every
+        needed = next(
+            (
+                trajectory.rate_hz / k
+                for k in range(every - 1, 0, -1)
+                if interpolation_error(trajectory, k) <= bound
+            ),
+            trajectory.rate_hz,
+        )
+        raise StreamError(
+            f"stream rate: at {rate:g} setpoints/s the device's linear interpolation between them leaves "
+            f"the {method} trajectory by up to {math.degrees(departs):.2f}°, more than the "
+            f"{math.degrees(bound):.2f}° it can be tracked to: stream at least {math.ceil(needed)} "
+            "setpoints/s"
+        )
 
 
 def _whole(ticks: int, period: int) -> int:
@@ -249,7 +358,10 @@ def move_to(
         raise StreamError(f"no telemetry from the device: {exc}") from exc
     finally:
         unsubscribe()
-    current = np.array(where[-1].position[1:3])
+    reported = where[-1].position
+    if client.limits is not None:  # a pose reported just beyond a limit is planned from the limit
+        reported = client.limits.clamp(reported)
+    current = np.array(reported[1:3])
     if float(np.max(np.abs(current - np.array(target)))) <= tolerance:
         return None
     traj = from_path(

@@ -8,6 +8,7 @@ import shutil
 import signal
 import subprocess
 import sys
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +22,7 @@ from host.experiment import Comparison, Experiment
 from host.grid import Grid
 from host.planning import plan
 from host.powermap import power_map
-from host.streaming import PathSummary, stream, summarize
+from host.streaming import PathSummary, move_to, stream, summarize
 from host.trajectory import from_path
 from protocol.can_mapping import MAX_NODE_ID
 from protocol.robot import Robot
@@ -290,3 +291,64 @@ def test_energy_window_does_not_depend_on_when_the_host_comes_in(robot: Robot) -
     assert len({r.window_s for r in runs}) == 1
     energies = [r.energy_j for r in runs]
     assert max(energies) - min(energies) < 2e-4 * max(energies)
+
+
+def test_a_stream_rate_the_device_cannot_follow_is_refused_before_streaming(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """--stream-rate 1 streamed a trajectory the firmware's interpolation could not follow (47.6° of
+    error) and reported a saving; now it is refused, with the rate that would do."""
+    assert main(["run", *SHORT, "--stream-rate", "1"]) == 1
+    out, err = capsys.readouterr()
+    assert out == ""
+    assert err.startswith("error: --stream-rate: at 1 setpoints/s the device's linear interpolation")
+    assert "stream at least" in err and err.count("\n") == 1
+
+
+def test_a_path_the_arm_did_not_follow_is_not_a_result(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """m1 = m2 = 0.15 kg: the motors cannot carry the arm. The run says so, reports no saving, and
+    exits 3 — it once printed 169° of error and a 'saving', with status 0."""
+    text = resources.files("protocol.data").joinpath("paper_arm.toml").read_text("utf-8")
+    heavy = tmp_path / "heavy.toml"
+    heavy.write_text(text.replace("m1 = 0.012", "m1 = 0.15").replace("m2 = 0.012", "m2 = 0.15"))
+    code = main(["run", *MOVE, "--robot", str(heavy), "--json"])
+    out, err = capsys.readouterr()
+    if code == 1:  # refused before streaming, by the energy model's feasibility check
+        assert err.startswith("error: ") and out == ""
+        return
+    assert code == 3
+    doc = json.loads(out)
+    assert doc["saving_pct"] is None and doc["copper_saving_pct"] is None
+    for path in doc["paths"]:
+        assert path["tracking_ok"] is False and path["saturated_s"] > 0
+        assert path["max_tracking_error_rad"] > path["tracking_bound_rad"]
+    assert err.count("error: ") == 2 and "did not follow its path" in err
+
+
+def test_a_host_that_starts_from_the_reported_pose(robot: Robot) -> None:
+    """Holding at θ1 = 0°, its lower limit, the controller reports a pose a little below it (the
+    shoulder sags when the brakes release); a host that moves from the reported pose is not refused."""
+    device, link = CanTransport.open(channel="reported-pose"), CanTransport.open(channel="reported-pose")
+    try:
+        rig = Rig(robot, device, RigConfig(telemetry_ticks=5))
+        rig.log_digest = False
+        client = HostClient(
+            link, clock=lambda: rig.tick / 1000, idle=rig.step, reply_timeout=0.05, retries=20
+        )
+        client.connect()
+        client.enable()
+        rig.run(200)  # holding
+        seen: list[float] = []
+        unsubscribe = client.subscribe(
+            lambda m: seen.append(m.position[1]) if hasattr(m, "position") else None
+        )
+        client.wait_until(lambda: len(seen) > 3, timeout=1.0)
+        unsubscribe()
+        assert min(seen) < 0.0  # below the limit it holds at
+        moved = move_to(client, (0.3, 0.0), velocity_limit=2.1, acceleration_limit=20.0)
+        assert moved is not None and moved.applied == moved.submitted > 0
+    finally:
+        link.close()
+        device.close()

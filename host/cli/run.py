@@ -18,7 +18,7 @@ from host.devices import DEFAULT_NODE, Controller, LinkedController, VirtualCont
 from host.errors import CliError, HostError, RecordingError
 from host.experiment import Comparison, Experiment
 from host.planning import METHODS
-from host.report import paths_table, report_of, summary_json
+from host.report import not_followed, paths_table, report_of, summary_json
 from host.trajectory import MAX_RAMP_S
 from protocol.can_mapping import MAX_NODE_ID
 from protocol.robot import load_robot
@@ -26,6 +26,8 @@ from protocol.robot import load_robot
 __all__ = ["add_parser", "run"]
 
 log = logging.getLogger("host.cli")
+
+NOT_FOLLOWED = 3  # exit status of a comparison whose motions the arm did not follow
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -158,6 +160,12 @@ def run(args: argparse.Namespace) -> int:
     controller = _controller(args, robot)
     try:
         comparison = experiment.run(controller, progress if tty else None)
+    except HostError as exc:  # failed, or refused before streaming: name the option that decides it
+        if tty:
+            print(file=sys.stderr)
+        if args.record and experiment.finished:
+            _record_partial(args.record, experiment.result())
+        raise type(exc)(_option_of(str(exc))) from exc
     except BaseException:  # failed or interrupted: keep what was measured before
         if tty:
             print(file=sys.stderr)
@@ -177,7 +185,18 @@ def run(args: argparse.Namespace) -> int:
         write_recording(args.record, comparison)
         if not args.json:
             print(f"recording: {args.record}")
-    return 0
+    lost = not_followed(report_of(comparison))
+    for s in comparison.summaries:
+        if s.saturated_s > 0 and s.tracking_ok is not False:
+            log.warning(
+                "%s: the actuators reached their current or duty limit for %.2f s (still within the "
+                "tracking bound)",
+                s.method,
+                s.saturated_s,
+            )
+    for sentence in lost:
+        log.error("%s: no saving is reported", sentence)
+    return NOT_FOLLOWED if lost else 0
 
 
 def _option_of(message: str) -> str:
