@@ -253,11 +253,11 @@ def stream(
             return check
 
         # stream to the end (the device then holds by itself), stop, keep measuring while it holds
-        client.wait_until(reached(end + round(0.01 * rate)), timeout=timeout_s)
+        client.wait_until(reached(end + round(0.01 * rate)), timeout=timeout_s + trajectory.duration_s)
         submitted = client.submitted - first
         client.stop()  # the stream has run dry by now (the device holds); this also fences it off
         applied = client.applied - applied_before  # exact: the STOP's result carries the count
-        client.wait_until(reached(window_end + round(0.06 * rate)), timeout=timeout_s)
+        client.wait_until(reached(window_end + round(0.06 * rate)), timeout=timeout_s + window_s)
     except (ProtocolError, OSError) as exc:  # the device or the link, not a bug here
         raise StreamError(f"{method}: streaming failed: {exc}") from exc
     finally:
