@@ -12,7 +12,10 @@ Everything this package raises on bad input, a failed stream or a bad file deriv
      │    └── NoPathError                   start and goal are not connected (cannot happen on a
      │                                      full 8-connected grid; kept for masked maps)
      ├── TrajectoryError (also ValueError)  limits that cannot be met (not finite, not positive, an
-     │                                      acceleration too low to ramp up), a malformed path
+     │    │                                 acceleration too low to ramp up), a malformed path
+     │    └── MotionInfeasibleError         a motion the actuators cannot produce (a duty beyond
+     │                                      max_duty, a current beyond the limit); the message names
+     │                                      the joint, the figure and where
      ├── StreamError                        a stream could not be completed (the device faulted or
      │                                      fell silent, the link failed)
      └── RecordingError                     a recording that cannot be written, or a file that is not
@@ -44,6 +47,11 @@ class NoPathError(PlanningError):
 
 class TrajectoryError(HostError, ValueError):
     """Limits that cannot be met or a malformed path."""
+
+
+class MotionInfeasibleError(TrajectoryError):
+    """A motion the arm's actuators cannot produce; the message names the joint, the figure that
+    limits it and where."""
 
 
 class StreamError(HostError):
