@@ -46,9 +46,11 @@ __all__ = [
     "check_trajectory",
     "checked_from_path",
     "electrical",
+    "friction",
     "gearbox_efficiency",
     "hold_power",
     "joint_torques",
+    "path_terms",
     "window_energy",
 ]
 
@@ -70,29 +72,60 @@ def analyzer_window_s(duration_s: float, update_s: float = ANALYZER_UPDATE_S) ->
     return updates * update_s
 
 
+def _arm(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(M11, M12, M22 with the rotor inertia, h = m2·l1·l2·sin θ2, G1, G2) at each sample of ``q``."""
+    m1, m2, l1, l2, g = robot.m1, robot.m2, robot.l1, robot.l2, robot.g
+    c1, c12 = np.cos(q[:, 0]), np.cos(q[:, 0] + q[:, 1])
+    c2, s2 = np.cos(q[:, 1]), np.sin(q[:, 1])
+    jr = robot.actuator.reflected_inertia
+    m11 = m1 * l1 * l1 + m2 * (l1 * l1 + l2 * l2 + 2.0 * l1 * l2 * c2) + jr
+    m12 = m2 * (l2 * l2 + l1 * l2 * c2)
+    m22 = np.full_like(m11, m2 * l2 * l2 + jr)
+    elbow = m2 * g * l2 * c12
+    return m11, m12, m22, m2 * l1 * l2 * s2, (m1 + m2) * g * l1 * c1 + elbow, elbow
+
+
+def _inertial(arm: tuple[np.ndarray, ...], v: np.ndarray, acc: np.ndarray) -> np.ndarray:
+    """M(q)·acc + C(q, v): with θ̇0 = 0, C1 = −h (2 v1 v2 + v2²) and C2 = h v1²."""
+    m11, m12, m22, h = arm[:4]
+    out = np.empty_like(acc)
+    out[:, 0] = m11 * acc[:, 0] + m12 * acc[:, 1] - h * (2.0 * v[:, 0] * v[:, 1] + v[:, 1] * v[:, 1])
+    out[:, 1] = m12 * acc[:, 0] + m22 * acc[:, 1] + h * v[:, 0] * v[:, 0]
+    return out
+
+
+def friction(robot: Robot, qd: np.ndarray) -> np.ndarray:
+    """Joint friction torques (N·m) at joint velocities ``qd`` (rad/s): viscous plus Coulomb,
+    smoothed as ``tanh(ω / COULOMB_SPEED)`` as in the plant."""
+    a = robot.actuator
+    qd = np.asarray(qd, dtype=np.float64)
+    out: np.ndarray = a.viscous_nm_s_per_rad * qd + a.coulomb_nm * np.tanh(qd / COULOMB_SPEED)
+    return out
+
+
 def joint_torques(robot: Robot, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
     """Torques (N·m) at the θ1 and θ2 joints, shape ``(n, 2)``, that make the arm follow samples
     ``q``, ``qd``, ``qdd`` (each ``(n, 2)``: θ1, θ2 in rad, rad/s, rad/s²; θ0 at rest): inverse
     dynamics with the reflected rotor inertia, plus the joint friction the motors must overcome."""
     q, qd, qdd = (np.asarray(x, dtype=np.float64).reshape(-1, 2) for x in (q, qd, qdd))
-    a = robot.actuator
-    m1, m2, l1, l2, g = robot.m1, robot.m2, robot.l1, robot.l2, robot.g
-    c1, c12 = np.cos(q[:, 0]), np.cos(q[:, 0] + q[:, 1])
-    c2, s2 = np.cos(q[:, 1]), np.sin(q[:, 1])
-    jr = a.reflected_inertia
-    m11 = m1 * l1 * l1 + m2 * (l1 * l1 + l2 * l2 + 2.0 * l1 * l2 * c2) + jr
-    m12 = m2 * (l2 * l2 + l1 * l2 * c2)
-    m22 = m2 * l2 * l2 + jr
-    h = m2 * l1 * l2 * s2  # with θ̇0 = 0: C1 = −h (2 θ̇1 θ̇2 + θ̇2²), C2 = h θ̇1²
-    w1, w2 = qd[:, 0], qd[:, 1]
-    elbow = m2 * g * l2 * c12
-    tau = np.empty_like(q)
-    tau[:, 0] = (
-        m11 * qdd[:, 0] + m12 * qdd[:, 1] - h * (2.0 * w1 * w2 + w2 * w2) + (m1 + m2) * g * l1 * c1 + elbow
-    )
-    tau[:, 1] = m12 * qdd[:, 0] + m22 * qdd[:, 1] + h * w1 * w1 + elbow
-    tau += a.viscous_nm_s_per_rad * qd + a.coulomb_nm * np.tanh(qd / COULOMB_SPEED)
+    arm = _arm(robot, q)
+    tau = _inertial(arm, qd, qdd)
+    tau[:, 0] += arm[4]
+    tau[:, 1] += arm[5]
+    tau += friction(robot, qd)
     return tau
+
+
+def path_terms(
+    robot: Robot, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The torques along a path ``q(s)`` with derivatives ``dq = q'(s)``, ``ddq = q''(s)``, as
+    ``τ = m·s̈ + c·ṡ² + g + friction(q'·ṡ)``: returns ``(m, c, g)``, each ``(n, 2)`` (N·m per unit
+    of s̈, of ṡ², and N·m). With q̇ = q'·ṡ and q̈ = q'·s̈ + q''·ṡ²: m = M q', c = M q'' + C(q, q')."""
+    q, dq, ddq = (np.asarray(x, dtype=np.float64).reshape(-1, 2) for x in (q, dq, ddq))
+    arm = _arm(robot, q)
+    zero = np.zeros_like(q)
+    return _inertial(arm, zero, dq), _inertial(arm, dq, ddq), np.column_stack([arm[4], arm[5]])
 
 
 def gearbox_efficiency(actuator: Actuator, torque: np.ndarray, omega: np.ndarray) -> np.ndarray:

@@ -25,7 +25,7 @@ import numpy as np
 
 from host.errors import TrajectoryError
 
-__all__ = ["MAX_RAMP_S", "Trajectory", "TrajectoryError", "check_limits", "from_path"]
+__all__ = ["MAX_RAMP_S", "Trajectory", "TrajectoryError", "check_limits", "from_path", "from_positions"]
 
 # The longest a joint may take to reach the velocity limit from rest, v_max / a_max (s). The first
 # box filter lasts twice that (T₁ = 2·v_max / a_max), so this bounds the filter's length, the
@@ -144,6 +144,33 @@ def from_path(
     qdd = np.vstack([np.diff(padded, axis=0) * rate_hz, zero])
     t = np.arange(len(q)) / rate_hz
     traj = Trajectory(rate_hz, t, q, qd, qdd, velocity_limit, acceleration_limit)
+    _check(traj)
+    return traj
+
+
+def from_positions(
+    q: np.ndarray, *, rate_hz: float, velocity_limit: float, acceleration_limit: float
+) -> Trajectory:
+    """A trajectory from position samples ``q`` (``(n, joints)`` rad at ``rate_hz``), its velocities
+    and accelerations derived as :func:`from_path` derives its own (the mean velocity over each
+    sample interval; velocities the mean of the two intervals around a sample, accelerations their
+    difference), and its limits checked on the samples. The first and last intervals must be still
+    (``q[0] == q[1]``, ``q[-2] == q[-1]``): the trajectory starts and ends at rest with zero
+    acceleration. Raises :class:`TrajectoryError` for bad limits or rate, samples that do not start
+    and end at rest, or a limit exceeded.
+    """
+    q = np.asarray(q, dtype=np.float64)
+    if q.ndim != 2 or len(q) < 3:
+        raise TrajectoryError("positions must be an (n, joints) array with n ≥ 3")
+    check_limits(velocity_limit, acceleration_limit)
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise TrajectoryError(f"rate: must be a finite positive number of Hz, got {rate_hz:g}")
+    vi = np.diff(q, axis=0) * rate_hz
+    zero = np.zeros((1, q.shape[1]))
+    padded = np.vstack([zero, vi])
+    qd = np.vstack([0.5 * (padded[:-1] + padded[1:]), zero])
+    qdd = np.vstack([np.diff(padded, axis=0) * rate_hz, zero])
+    traj = Trajectory(rate_hz, np.arange(len(q)) / rate_hz, q, qd, qdd, velocity_limit, acceleration_limit)
     _check(traj)
     return traj
 

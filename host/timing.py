@@ -1,0 +1,649 @@
+"""Energy-optimal time scaling of a path: how fast to go where, given where to go.
+
+A path is a smooth curve ``q(s)`` of the arm joints (θ1, θ2) — :class:`SmoothPath`, a natural cubic
+spline through a trace such as the FIR-smoothed trajectory of a grid path (whose corners are
+rounded; the raw polyline's corners would force a stop). Along it the motion is a speed profile
+ṡ(s); with ``b = ṡ²`` and ``s̈ = ½ db/ds`` the joint velocities ``q'·√b`` and accelerations
+``q'·s̈ + q''·b`` are linear in ``b`` (velocity, acceleration limits become linear constraints), the
+torques ``τ = m·s̈ + c·b + g + friction`` are affine in ``b`` (:func:`host.energy.path_terms`), and
+the energy of the motion is convex in ``b`` (Verscheure et al., "Time-optimal path tracking for
+robots: a convex optimization approach", IEEE TAC 2009, whose formulation this follows):
+
+- copper loss ``∫ R i² dt = Σ R i² Δt`` with ``Δt = 2Δs / (√b_k + √b_{k+1})``: a quadratic over a
+  concave function, a rotated second-order cone per interval;
+- shaft work ``∫ ke·N·ω·i dt = Σ (ke/kt)·|q'|·Δs·(D/η − B·η)``: linear, with the torque split into
+  its driving part D and its back-driven part B (both ≥ 0, ``D − B = sgn(q')·τ``). Both parts cost
+  copper and the driving part costs more work, so at the optimum one of them is zero: the split is
+  the gearbox law of :mod:`host.energy`, exactly, without a sign variable;
+- the board's draw is paid over the whole window whatever the motion does, and holding at the goal
+  costs its copper loss ``P_hc``: so the objective is ``E_motion − P_hc·T`` (the window's energy
+  less a constant). ``−P_hc·T`` is concave in ``b``; it is replaced by its tangent at the last
+  solution, which lies above it (T is convex), so each solve can only lower the true objective
+  (a majorise-minimise iteration), repeated until it settles.
+
+Friction (evaluated at the last solution's speed) and, if the duty limit is reached, the back-EMF
+term of the duty (a tangent of √b that lies above it, so the constraint is conservative) are
+updated in the same iteration. Each convex problem is a second-order cone programme solved by
+Clarabel (an interior-point conic solver). The result's profile (constant s̈ per interval) is
+sampled at the trajectory's rate, its speed passed through a short box filter (so that it starts
+and ends with zero acceleration and its torques never jump) and the limits are checked on the
+samples, as :func:`host.trajectory.from_path` checks its own.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from host.energy import (
+    WindowEnergy,
+    analyzer_window_s,
+    check_trajectory,
+    electrical,
+    friction,
+    hold_power,
+    path_terms,
+    window_energy,
+)
+from host.errors import PlanningError, TrajectoryError
+from host.trajectory import Trajectory, check_limits, from_positions
+from protocol.robot import Robot
+
+__all__ = ["SmoothPath", "TimeScaling", "optimal_timing"]
+
+MOVING = 1e-6  # |q'| (rad per rad of s) below which a joint does not move along a stretch of path
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class SmoothPath:
+    """A C² curve q(s) (θ1, θ2 in rad) through ``points`` at parameters ``knots`` (s in rad, about
+    the curve's arc length): a natural cubic spline; ``second`` holds q'' at the knots."""
+
+    knots: np.ndarray
+    points: np.ndarray
+    second: np.ndarray
+
+    @classmethod
+    def through(cls, points: np.ndarray, knots: int = 200) -> SmoothPath:
+        """The spline through a dense trace ``points`` (n, 2): parametrised by the trace's arc length
+        and resampled at ``knots`` evenly spaced parameters. Raises :class:`TrajectoryError` if the
+        trace has no length."""
+        trace = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        steps = np.linalg.norm(np.diff(trace, axis=0), axis=1)
+        keep = np.concatenate([[True], steps > 0])
+        trace = trace[keep]
+        arc = np.concatenate([[0.0], np.cumsum(steps[steps > 0])])
+        if len(arc) < 2 or arc[-1] <= 0:
+            raise TrajectoryError("the path has no length: start and goal are the same pose")
+        s = np.linspace(0.0, float(arc[-1]), max(4, knots))
+        q = np.column_stack([np.interp(s, arc, trace[:, j]) for j in range(2)])
+        q[0], q[-1] = trace[0], trace[-1]
+        return cls(s, q, _natural_second_derivatives(s, q))
+
+    @property
+    def length(self) -> float:
+        return float(self.knots[-1])
+
+    @property
+    def start(self) -> np.ndarray:
+        return np.asarray(self.points[0])
+
+    @property
+    def goal(self) -> np.ndarray:
+        return np.asarray(self.points[-1])
+
+    def evaluate(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q(s), q'(s), q''(s) at parameters ``s`` (clipped to the curve), each ``(n, 2)``."""
+        x = np.clip(np.asarray(s, dtype=np.float64).reshape(-1), 0.0, self.length)
+        k = np.clip(np.searchsorted(self.knots, x, side="right") - 1, 0, len(self.knots) - 2)
+        h = (self.knots[k + 1] - self.knots[k])[:, None]
+        u = (x - self.knots[k])[:, None]
+        w = h - u
+        y0, y1 = self.points[k], self.points[k + 1]
+        m0, m1 = self.second[k], self.second[k + 1]
+        q = (m0 * w**3 + m1 * u**3) / (6 * h) + (y0 / h - m0 * h / 6) * w + (y1 / h - m1 * h / 6) * u
+        dq = (-m0 * w**2 + m1 * u**2) / (2 * h) + (y1 - y0) / h - (m1 - m0) * h / 6
+        ddq = (m0 * w + m1 * u) / h
+        return q, dq, ddq
+
+
+def _natural_second_derivatives(s: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """q'' at the knots of the natural cubic spline through ``(s, y)`` (q'' = 0 at both ends)."""
+    h = np.diff(s)
+    rhs = 6 * ((y[2:] - y[1:-1]) / h[1:, None] - (y[1:-1] - y[:-2]) / h[:-1, None])
+    inner = _solve_tridiagonal(2 * (h[:-1] + h[1:]), h[1:-1], rhs)
+    zero = np.zeros((1, y.shape[1]))
+    return np.vstack([zero, inner.reshape(-1, y.shape[1]), zero])
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class TimeScaling:
+    """An energy-optimal timing of a path: the ``trajectory`` (θ1, θ2 at its rate), its predicted
+    energies over ``energy.window_s`` (:func:`host.energy.window_energy`), the convex solves and
+    Newton steps it took (``solves``, ``newton_steps``), the time they took (``solve_s``) and the
+    whole time scaling's (``total_s``)."""
+
+    trajectory: Trajectory
+    energy: WindowEnergy
+    solves: int
+    newton_steps: int
+    solve_s: float
+    total_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class _Stations:
+    """The path's geometry and dynamics at N + 1 stations and N interval midpoints."""
+
+    ds: float
+    dq: np.ndarray  # q' at stations (N + 1, 2)
+    ddq: np.ndarray  # q'' at stations
+    mid_q: np.ndarray  # q at midpoints (N, 2)
+    mid_dq: np.ndarray
+    m: np.ndarray  # τ per unit s̈ at midpoints (N, 2)
+    c: np.ndarray  # τ per unit ṡ²
+    g: np.ndarray  # gravity torque
+
+
+def _stations(robot: Robot, path: SmoothPath, n: int) -> _Stations:
+    s = np.linspace(0.0, path.length, n + 1)
+    _, dq, ddq = path.evaluate(s)
+    mid = 0.5 * (s[:-1] + s[1:])
+    mq, mdq, mddq = path.evaluate(mid)
+    m, c, g = path_terms(robot, mq, mdq, mddq)
+    return _Stations(path.length / n, dq, ddq, mq, mdq, m, c, g)
+
+
+def _solve_tridiagonal(diag: np.ndarray, off: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve the symmetric tridiagonal system (``diag``, ``off``) for the columns of ``rhs`` (Thomas'
+    algorithm without pivoting: the matrices here are positive definite). A Python loop: for the
+    ~100 unknowns here it beats LAPACK, whose threads contend on a shared machine."""
+    d, o = diag.tolist(), off.tolist()
+    single = rhs.ndim == 1
+    cols = [rhs.tolist()] if single else [c.tolist() for c in rhs.T]
+    n = len(d)
+    c = [0.0] * n
+    m = d[0]
+    for col in cols:
+        col[0] /= m
+    for i in range(1, n):
+        c[i - 1] = o[i - 1] / m
+        m = d[i] - o[i - 1] * c[i - 1]
+        for col in cols:
+            col[i] = (col[i] - o[i - 1] * col[i - 1]) / m
+    for i in range(n - 2, -1, -1):
+        for col in cols:
+            col[i] -= c[i] * col[i + 1]
+    return np.array(cols[0]) if single else np.array(cols).T
+
+
+def _pairs(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """Per-interval terms on (b_k, b_{k+1}) summed per station."""
+    out = np.zeros(len(first) + 1)
+    out[:-1] += first
+    out[1:] += second
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class _Rows:
+    """Linear constraints ``p·b_k + q·b_{k+1} ≤ h`` on pairs of neighbouring stations ``k``."""
+
+    k: np.ndarray
+    p: np.ndarray
+    q: np.ndarray
+    h: np.ndarray
+
+    def slack(self, b: np.ndarray) -> np.ndarray:
+        return np.asarray(self.h - self.p * b[self.k] - self.q * b[self.k + 1])
+
+
+class _PhasePlane:
+    """The convex programme of one time scaling, in b = ṡ² at the stations (b_0 = b_N = 0), with a
+    log-barrier Newton method (Boyd & Vandenberghe, *Convex Optimization*, §11.3) whose Hessians are
+    tridiagonal plus one rank-one term (the deadline), solved in O(N).
+
+    Energy of interval k: ``Δt·Σ_j ρ·(W1·x² + W2·x·√(x² + δ²)) + Σ_j κ_j·(A1·x + A2·√(x² + δ²))``
+    with ``x = sgn(q')·τ`` (positive while the motor drives), ``W1, W2 = (1/η² ± η²)/2`` (copper
+    weight 1/η² driving, η² back-driven; 1/η² both ways for a joint at rest) and
+    ``A1, A2 = (1/η ± η)/2``: the gearbox law with its kink at zero torque smoothed over δ, which
+    keeps both terms convex (their second derivatives stay ≥ 2ρη² and ≥ 0)."""
+
+    def __init__(self, robot: Robot, st: _Stations, *, vmax: float, amax: float, t_max: float) -> None:
+        a = robot.actuator
+        self.n = n = len(st.m)
+        self.ds = ds = st.ds
+        self.t_max = t_max
+        eta = a.efficiency
+        self.rho = a.resistance_ohm / (a.gear_ratio * a.torque_constant_nm_per_a) ** 2
+        # per joint and interval, shape (2, N): τ = α·b_k + β·b_{k+1} + γ
+        self.alpha = (-st.m / (2 * ds) + st.c / 2).T
+        self.beta = (st.m / (2 * ds) + st.c / 2).T
+        self.sigma = np.where(st.mid_dq >= 0, 1.0, -1.0).T
+        self.moving = (np.abs(st.mid_dq) > MOVING).T
+        self.kappa = (
+            a.back_emf_v_s_per_rad / a.torque_constant_nm_per_a * np.abs(st.mid_dq.T) * ds * self.moving
+        )
+        self.a1, self.a2 = (1 / eta + eta) / 2, (1 / eta - eta) / 2
+        w_back = np.where(self.moving, eta**2, 1 / eta**2)  # copper weight back-driven; at rest 1/η²
+        self.w_mean, self.w_half = (1 / eta**2 + w_back) / 2, (1 / eta**2 - w_back) / 2
+        self.delta = 2e-4  # N·m: the width over which the gearbox's kink at zero torque is smoothed
+        self.gravity = st.g.T
+        self.gamma = self.gravity.copy()
+        self.penalty = np.zeros(n + 1)  # linear cost on b (the majorised hold term), per station
+        k = np.arange(n)
+        rows_k, rows_p, rows_q, rows_h = [], [], [], []
+
+        def add(kk: np.ndarray, p: np.ndarray, q: np.ndarray, h: np.ndarray) -> None:
+            rows_k.append(kk)
+            rows_p.append(p)
+            rows_q.append(q)
+            rows_h.append(h)
+
+        inner = np.arange(1, n)
+        speed = np.max(np.abs(st.dq[1:-1]), axis=1)
+        add(inner, np.ones(n - 1), np.zeros(n - 1), vmax**2 / np.maximum(speed, MOVING) ** 2)
+        mid_speed = np.max(np.abs(st.mid_dq), axis=1)
+        add(k, np.full(n, 0.5), np.full(n, 0.5), vmax**2 / np.maximum(mid_speed, MOVING) ** 2)
+        add(inner, -np.ones(n - 1), np.zeros(n - 1), np.zeros(n - 1))  # b > 0
+        for end in (0, 1):
+            dq, ddq = st.dq[k + end], st.ddq[k + end]
+            for j in range(2):
+                for sign in (1.0, -1.0):  # ±(q'·(b_{k+1} − b_k)/(2Δs) + q''·b_end) ≤ a_max
+                    p = sign * (-dq[:, j] / (2 * ds) + (ddq[:, j] if end == 0 else 0.0))
+                    q = sign * (dq[:, j] / (2 * ds) + (ddq[:, j] if end == 1 else 0.0))
+                    add(k, p, q, np.full(n, amax))
+        rk, rp, rq = np.concatenate(rows_k), np.concatenate(rows_p), np.concatenate(rows_q)
+        # a coefficient on a fixed end station (b_0, b_N) is dropped: those b are 0
+        rp = np.where(rk == 0, 0.0, rp)
+        rq = np.where(rk + 1 == n, 0.0, rq)
+        self.rows = _Rows(rk, rp, rq, np.concatenate(rows_h))
+
+    # --- the objective ----------------------------------------------------------------------------
+
+    def set_friction(self, torque: np.ndarray) -> None:
+        """Friction torques (N, 2) at the midpoints, held fixed in a solve."""
+        self.gamma = self.gravity + torque.T
+
+    def _torques(self, b: np.ndarray) -> np.ndarray:
+        return np.asarray(self.alpha * b[:-1] + self.beta * b[1:] + self.gamma)
+
+    def energy(self, b: np.ndarray) -> float:
+        """The modelled motion energy (without the board's draw) plus the linear penalty (J)."""
+        tau = self._torques(b)
+        x = self.sigma * tau
+        hyp = np.sqrt(x * x + self.delta**2)
+        root = np.sqrt(b)
+        dt = 2 * self.ds / (root[:-1] + root[1:])
+        each = self.w_mean * x * x + self.w_half * x * hyp
+        work = self.kappa * (self.a1 * x + self.a2 * hyp)
+        return float(self.rho * (dt @ (each[0] + each[1])) + work.sum() + self.penalty @ b)
+
+    def time(self, b: np.ndarray) -> float:
+        root = np.sqrt(b)
+        return float(np.sum(2 * self.ds / (root[:-1] + root[1:])))
+
+    def _derivatives(
+        self, b: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Gradient and tridiagonal Hessian (diag, off) over all N + 1 stations of the energy (with
+        the linear penalty) and of the duration T."""
+        ds = self.ds
+        tau = self._torques(b)
+        x = self.sigma * tau
+        root = np.sqrt(b)
+        u = root[:-1] + root[1:]
+        dt = 2 * ds / u
+        hyp = np.sqrt(x * x + self.delta**2)
+        each = self.w_mean * x * x + self.w_half * x * hyp
+        copper = self.rho * (each[0] + each[1])
+        d_w = (
+            self.rho * self.sigma * (2 * self.w_mean * x + self.w_half * (hyp + x * x / hyp))
+        )  # ∂copper/∂τ_j
+        dd_w = self.rho * (2 * self.w_mean + self.w_half * (2 * x**3 + 3 * x * self.delta**2) / hyp**3)
+        d_l = self.kappa * self.sigma * (self.a1 + self.a2 * x / hyp)
+        dd_l = self.kappa * self.a2 * self.delta**2 / hyp**3
+        # derivatives of Δt = 2Δs/(√b_k + √b_{k+1}); at a station at rest (b = 0, an end) they are
+        # not needed (that b is not a variable) and set to 0
+        r0 = np.where(root[:-1] > 0, root[:-1], np.inf)
+        r1 = np.where(root[1:] > 0, root[1:], np.inf)
+        dt0, dt1 = -ds / (u * u * r0), -ds / (u * u * r1)
+        dt00 = ds * (1 / (u**3 * r0**2) + 0.5 / (u**2 * r0**3))
+        dt11 = ds * (1 / (u**3 * r1**2) + 0.5 / (u**2 * r1**3))
+        dt01 = ds / (u**3 * r0 * r1)
+        al, be = self.alpha, self.beta
+        wa2, wb2 = d_w * al, d_w * be
+        wa, wb = wa2[0] + wa2[1], wb2[0] + wb2[1]
+        la, lb = d_l * al, d_l * be
+        curv = dt * dd_w + dd_l
+        caa, cbb, cab = curv * al * al, curv * be * be, curv * al * be
+        g0 = dt0 * copper + dt * wa + la[0] + la[1]
+        g1 = dt1 * copper + dt * wb + lb[0] + lb[1]
+        h00 = dt00 * copper + 2 * dt0 * wa + caa[0] + caa[1]
+        h11 = dt11 * copper + 2 * dt1 * wb + cbb[0] + cbb[1]
+        h01 = dt01 * copper + dt0 * wb + dt1 * wa + cab[0] + cab[1]
+        grad = _pairs(g0, g1) + self.penalty
+        return grad, _pairs(h00, h11), h01, _pairs(dt0, dt1), _pairs(dt00, dt11), dt01
+
+    def _barrier(self, b: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """−Σ log(slack) of the linear constraints: value, gradient, Hessian (diag, off)."""
+        rows, n = self.rows, self.n + 1
+        slack = rows.slack(b)
+        inv = 1 / slack
+        inv2 = inv * inv
+        grad = np.bincount(rows.k, rows.p * inv, n) + np.bincount(rows.k + 1, rows.q * inv, n)
+        diag = np.bincount(rows.k, rows.p**2 * inv2, n) + np.bincount(rows.k + 1, rows.q**2 * inv2, n)
+        off = np.bincount(rows.k, rows.p * rows.q * inv2, n - 1)
+        return -float(np.sum(np.log(slack))), grad, diag, off
+
+    def _feasible(self, b: np.ndarray) -> bool:
+        return bool(np.all(b[1:-1] > 0) and np.all(self.rows.slack(b) > 0))
+
+    def _merit(self, b: np.ndarray, t: float) -> float:
+        """t·energy + barrier (inf outside the constraints)."""
+        if not self._feasible(b):
+            return math.inf
+        return t * self.energy(b) - float(np.sum(np.log(self.rows.slack(b))))
+
+    # --- solving ----------------------------------------------------------------------------------
+
+    def start(self) -> np.ndarray:
+        """A strictly feasible b: the fastest profile the limits allow (forward and backward passes
+        over the constraints of each interval), slowed to lie inside them and inside the deadline.
+        Raises :class:`TrajectoryError` if even the fastest profile misses the deadline."""
+        n, rows = self.n, self.rows
+        by_k = [np.flatnonzero(rows.k == k) for k in range(n)]
+        alone = (rows.q == 0) & (rows.p > 0)  # bounds on one station: b_k ≤ h / p
+        ceiling = np.full(n + 1, np.inf)
+        np.minimum.at(ceiling, rows.k[alone], rows.h[alone] / rows.p[alone])
+        forward = np.zeros(n + 1)
+        for k in range(n - 1):
+            r = by_k[k]
+            q, rest = rows.q[r], rows.h[r] - rows.p[r] * forward[k]
+            up = q > 0
+            bound = float(np.min(rest[up] / q[up])) if np.any(up) else np.inf
+            forward[k + 1] = max(0.0, min(bound, ceiling[k + 1]))
+        backward = np.zeros(n + 1)
+        for k in range(n - 1, 0, -1):
+            r = by_k[k]
+            p, rest = rows.p[r], rows.h[r] - rows.q[r] * backward[k + 1]
+            up = p > 0
+            bound = float(np.min(rest[up] / p[up])) if np.any(up) else np.inf
+            backward[k] = max(0.0, min(bound, ceiling[k]))
+        fastest = np.minimum(forward, backward)
+        fastest[0] = fastest[-1] = 0.0
+        if np.any(fastest[1:-1] <= 0):
+            raise PlanningError("the time-scaling found no motion along the path within the limits")
+        load = (rows.p * fastest[rows.k] + rows.q * fastest[rows.k + 1]) / np.where(rows.h > 0, rows.h, 1.0)
+        scale = 1.0 / max(1.0, float(np.max(np.where(rows.h > 0, load, 0.0))))
+        t_fast = self.time(fastest * scale)
+        if t_fast >= self.t_max:
+            raise TrajectoryError(
+                f"deadline: this path needs at least {t_fast:.3f} s under the limits, more than the "
+                f"{self.t_max:.3f} s available"
+            )
+        lowest = (t_fast / self.t_max) ** 2 * scale  # slower than this misses the deadline
+        return fastest * (0.5 * (lowest + scale * (1 - 1e-3)))
+
+    def solve(
+        self, b: np.ndarray, *, t0: float = 1e7, t_end: float = 1e9, factor: float = 100.0
+    ) -> tuple[np.ndarray, int]:
+        """Minimise the energy from the strictly feasible ``b`` by the barrier method (parameter t
+        from ``t0`` to ``t_end``, by ``factor``), arriving by ``t_max``; returns b and the Newton
+        steps taken. Where the deadline binds it is an equality ``T(b) = t_max`` whose multiplier
+        is solved for alongside b (Newton's method for equality constraints from an infeasible
+        start, B&V §10.3); a stage that ends early, or with a negative multiplier, frees it."""
+        t, steps, lam = t0, 0, 0.0
+        deadline = False
+        while True:
+            if deadline:
+                b, lam, used = self._stage_deadline(b, t, lam)
+                if lam < 0:
+                    deadline, lam = False, 0.0
+                    b, more = self._stage_free(b, t)
+                    used += more
+            else:
+                b, used = self._stage_free(b, t)
+                if self.time(b) > self.t_max:
+                    deadline = True
+                    b, lam, more = self._stage_deadline(b, t, 0.0)
+                    used += more
+            steps += used
+            if t >= t_end:
+                return b, steps
+            t = min(t * factor, t_end)
+
+    def _stage_free(self, b: np.ndarray, t: float) -> tuple[np.ndarray, int]:
+        """Newton's method on t·energy + barrier from ``b``."""
+        inner = slice(1, -1)
+        for steps in range(1, 81):
+            g_e, d_e, o_e = self._derivatives(b)[:3]
+            _, g_b, d_b, o_b = self._barrier(b)
+            grad = (t * g_e + g_b)[inner]
+            step = _solve_tridiagonal((t * d_e + d_b)[inner], (t * o_e + o_b)[1:-1], -grad)
+            decrement = -float(grad @ step)
+            if decrement / 2 <= max(1e-10 * t, 1e-9):  # within 1e-10 J of this stage's optimum
+                return b, steps
+            value = self._merit(b, t)
+            size = 1.0
+            while size > 1e-12:
+                trial = b.copy()
+                trial[inner] += size * step
+                if self._merit(trial, t) <= value - 0.25 * size * decrement:
+                    b = trial
+                    break
+                size *= 0.5
+            else:
+                return b, steps
+        return b, steps
+
+    def _residual(self, b: np.ndarray, lam: float, t: float) -> tuple[float, tuple[np.ndarray, ...]]:
+        """The KKT residual's norm of the deadline-bound stage, and the derivatives it came from."""
+        terms = self._derivatives(b)
+        _, g_b, d_b, o_b = self._barrier(b)
+        r_b = (t * terms[0] + g_b + lam * terms[3])[1:-1]
+        r_t = self.time(b) - self.t_max
+        return math.hypot(float(np.linalg.norm(r_b)), r_t * t), (*terms, g_b, d_b, o_b, r_b, np.array([r_t]))
+
+    def _stage_deadline(self, b: np.ndarray, t: float, lam: float) -> tuple[np.ndarray, float, int]:
+        """Newton's method on t·energy + barrier subject to T(b) = t_max, from ``b`` and ``lam``."""
+        inner = slice(1, -1)
+        norm, terms = self._residual(b, lam, t)
+        for steps in range(1, 81):
+            _, d_e, o_e, g_t, d_t, o_t, _, d_b, o_b, r_b, r_t = terms
+            weight = max(lam, 0.0)
+            gt = g_t[inner]
+            sol = _solve_tridiagonal(
+                (t * d_e + d_b + weight * d_t)[inner],
+                (t * o_e + o_b + weight * o_t)[1:-1],
+                np.column_stack([-r_b, gt]),
+            )
+            x, y = sol[:, 0], sol[:, 1]
+            d_lam = float(gt @ x + r_t[0]) / float(gt @ y)
+            step = x - d_lam * y
+            if float(-(r_b @ step)) / 2 <= max(1e-10 * t, 1e-9) and abs(float(r_t[0])) < 1e-9:
+                return b, lam, steps
+            size = 1.0
+            while size > 1e-12:
+                trial = b.copy()
+                trial[inner] += size * step
+                if self._feasible(trial):
+                    new_norm, new_terms = self._residual(trial, lam + size * d_lam, t)
+                    if new_norm <= (1 - 0.01 * size) * norm:
+                        b, lam, norm, terms = trial, lam + size * d_lam, new_norm, new_terms
+                        break
+                size *= 0.5
+            else:
+                return b, lam, steps
+        return b, lam, steps
+
+
+def _interval_times(ds: float, b: np.ndarray) -> np.ndarray:
+    root = np.sqrt(np.maximum(b, 0.0))
+    out: np.ndarray = 2 * ds / (root[:-1] + root[1:])
+    return out
+
+
+def _time_gradient(ds: float, b: np.ndarray) -> np.ndarray:
+    """∂T/∂b_k for k = 1..N−1 (T = Σ 2Δs / (√b_k + √b_{k+1}))."""
+    root = np.sqrt(np.maximum(b, 1e-12))
+    pair = (root[:-1] + root[1:]) ** 2
+    inner = root[1:-1]
+    out: np.ndarray = -ds / inner * (1 / pair[:-1] + 1 / pair[1:])
+    return out
+
+
+def _positions(
+    path: SmoothPath, ds: float, b: np.ndarray, *, rate_hz: float, jerk_samples: int, stretch: float
+) -> np.ndarray:
+    """Positions of the profile ``b`` at the stations, slowed by ``stretch``, sampled at ``rate_hz``,
+    its speed box-filtered over ``jerk_samples`` samples; still over the first and last interval."""
+    dt = _interval_times(ds, b) * stretch
+    t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
+    h = 1.0 / rate_hz
+    n = max(1, math.ceil(round(t_nodes[-1] * rate_hz, 9)))
+    t = np.arange(n + 1) * h * (t_nodes[-1] / (n * h))  # n whole samples: slowed by at most one
+    k = np.clip(np.searchsorted(t_nodes, t, side="right") - 1, 0, len(dt) - 1)
+    v0 = np.sqrt(np.maximum(b[k], 0.0)) / stretch
+    acc = (b[k + 1] - b[k]) / (2 * ds) / stretch**2
+    tau = t - t_nodes[k]
+    s = np.minimum(ds * k + v0 * tau + 0.5 * acc * tau**2, path.length)
+    s[-1] = path.length
+    steps = np.diff(s)
+    if jerk_samples > 1:
+        steps = np.convolve(steps, np.full(jerk_samples, 1.0 / jerk_samples))
+    s = np.concatenate([[0.0, 0.0], np.cumsum(steps), [0.0]])
+    s[-1] = s[-2]
+    s *= path.length / s[-1]
+    q = path.evaluate(s)[0]
+    q[:2], q[-2:] = path.start, path.goal
+    return q
+
+
+def _peaks(q: np.ndarray, rate_hz: float) -> tuple[float, float]:
+    """Largest |q̇| and |q̈| of positions as :func:`host.trajectory.from_positions` derives them."""
+    v = np.diff(q, axis=0) * rate_hz
+    return float(np.max(np.abs(0.5 * (v[:-1] + v[1:])))), float(np.max(np.abs(np.diff(v, axis=0)) * rate_hz))
+
+
+def optimal_timing(
+    robot: Robot,
+    path: SmoothPath,
+    *,
+    acceleration_limit: float,
+    deadline_s: float,
+    window_s: float | None = None,
+    velocity_limit: float | None = None,
+    rate_hz: float = 1000.0,
+    stations: int = 60,
+    jerk_s: float = 0.005,
+    margin: float = 0.001,
+    rounds: int = 3,
+    clock: Callable[[], float] = time.perf_counter,
+) -> TimeScaling:
+    """The timing of ``path`` that minimises the predicted supply energy over the window
+    ``[0, window_s]`` (default :func:`host.energy.analyzer_window_s` of the deadline), rest to
+    rest, arriving by ``deadline_s``, under the velocity limit (default the robot's), the
+    acceleration limit and the bridge's duty and current limits.
+
+    ``stations``: intervals of the speed profile along the path; ``rounds``: convex solves at
+    most, each with the friction at the last solution's speeds and the hold term majorised there
+    (they stop once the energy changes by less than 0.1 µJ); ``jerk_s``: the box filter that
+    brings the acceleration to zero at both ends and smooths its steps; ``margin``: the fraction of
+    the limits kept in reserve for that filter (the limits are checked on the samples; should the
+    filter still exceed one, the whole motion is slowed until it holds, and if that misses the
+    deadline the programme is solved again with a larger reserve).
+
+    Raises :class:`TrajectoryError` for bad limits or a deadline the path cannot meet,
+    :class:`~host.errors.MotionInfeasibleError` if the actuators cannot produce any timing of it,
+    and :class:`PlanningError` if the solver fails.
+    """
+    began = clock()
+    vmax = robot.limits.velocity_rad_s if velocity_limit is None else velocity_limit
+    check_limits(vmax, acceleration_limit)
+    if not (math.isfinite(deadline_s) and deadline_s > 0):
+        raise TrajectoryError(f"deadline: must be a finite positive number of seconds, got {deadline_s:g}")
+    window = analyzer_window_s(deadline_s) if window_s is None else window_s
+    jerk_samples = max(1, round(jerk_s * rate_hz))
+    t_max = deadline_s - (jerk_samples + 2) / rate_hz  # the filter lengthens the motion
+    st = _stations(robot, path, stations)
+    a = robot.actuator
+    hold_copper = hold_power(robot, path.goal) - a.supply_v * a.quiescent_a
+    amax = acceleration_limit
+    solve_s, solves, steps = 0.0, 0, 0
+    best: tuple[Trajectory, WindowEnergy] | None = None
+    for _ in range(8):  # reserves and duty: each round solves the programme afresh
+        problem = _PhasePlane(robot, st, vmax=vmax * (1 - margin), amax=amax * (1 - margin) ** 2, t_max=t_max)
+        t0 = clock()
+        b = problem.start()
+        previous = math.inf
+        for _ in range(rounds):  # friction at the last speeds; the hold term majorised at the last timing
+            root = np.sqrt(0.5 * (b[:-1] + b[1:]))
+            problem.set_friction(friction(robot, st.mid_dq * root[:, None]))
+            if hold_copper > 0:
+                problem.penalty[1:-1] = -hold_copper * _time_gradient(st.ds, b)
+            b, used = problem.solve(b)
+            steps += used
+            solves += 1
+            value = problem.energy(b) - hold_copper * problem.time(b) - float(problem.penalty @ b)
+            if abs(previous - value) < 1e-7:
+                break
+            previous = value
+            b = _inside(problem, b)
+        solve_s += clock() - t0
+        traj = _fit(path, st.ds, b, rate_hz, jerk_samples, vmax, acceleration_limit)
+        if traj.duration_s > deadline_s + 1e-9:  # the samples needed slowing: keep more in reserve
+            if margin >= 0.1:
+                raise TrajectoryError(
+                    f"deadline: the path needs {traj.duration_s:.3f} s under these limits, more than "
+                    f"{deadline_s:.3f} s"
+                )
+            margin = min(0.1, 2 * margin + 0.002)
+            continue
+        excess = _duty_excess(robot, traj)
+        if excess <= 1.0:
+            best = (traj, window_energy(robot, traj, window))
+            break
+        amax /= excess * 1.02  # the bridge cannot drive these accelerations: lower them
+        check_limits(vmax, amax)
+    if best is None:
+        raise PlanningError("the time scaling found no timing of this path within the duty limit")
+    check_trajectory(robot, best[0])
+    return TimeScaling(best[0], best[1], solves, steps, solve_s, clock() - began)
+
+
+def _inside(problem: _PhasePlane, b: np.ndarray) -> np.ndarray:
+    """``b`` moved a little towards the start point, so that the next barrier solve starts strictly
+    inside (a solution lies within 1/t of the constraints)."""
+    inner = problem.start()
+    for weight in (1e-3, 1e-2, 1e-1, 0.5):
+        trial = (1 - weight) * b + weight * inner
+        if problem._feasible(trial):
+            return trial
+    return inner
+
+
+def _duty_excess(robot: Robot, traj: Trajectory) -> float:
+    """The largest |duty| over max_duty and |current| over the current limit on the samples."""
+    a = robot.actuator
+    e = electrical(robot, traj.q, traj.qd, traj.qdd)
+    return float(max(np.max(np.abs(e.duty)) / a.max_duty, np.max(np.abs(e.current)) / a.current_limit_a))
+
+
+def _fit(
+    path: SmoothPath, ds: float, b: np.ndarray, rate_hz: float, jerk: int, vmax: float, amax: float
+) -> Trajectory:
+    """Sample the profile; if the filtered samples exceed a limit, slow the whole motion until none does."""
+    stretch = 1.0
+    for _ in range(8):
+        q = _positions(path, ds, b, rate_hz=rate_hz, jerk_samples=jerk, stretch=stretch)
+        v, acc = _peaks(q, rate_hz)
+        over = max(v / vmax, math.sqrt(acc / amax))
+        if over <= 1.0:
+            break
+        stretch *= over * (1 + 1e-6)
+    return from_positions(q, rate_hz=rate_hz, velocity_limit=vmax, acceleration_limit=amax)
