@@ -147,15 +147,24 @@ class _Stations:
     m: np.ndarray  # τ per unit s̈ at midpoints (N, 2)
     c: np.ndarray  # τ per unit ṡ²
     g: np.ndarray  # gravity torque
+    within: tuple[tuple[float, np.ndarray, np.ndarray], ...]  # (u, q', q'') at s_k + u·Δs, (N, 2)
+
+
+CHECKED_AT = (0.0, 0.25, 0.5, 0.75, 1.0)  # fractions of each interval where the limits are imposed
 
 
 def _stations(robot: Robot, path: SmoothPath, n: int) -> _Stations:
     s = np.linspace(0.0, path.length, n + 1)
     _, dq, ddq = path.evaluate(s)
+    ds = path.length / n
+    within = []
+    for u in CHECKED_AT:
+        _, du, ddu = path.evaluate(s[:-1] + u * ds)
+        within.append((u, du, ddu))
     mid = 0.5 * (s[:-1] + s[1:])
     mq, mdq, mddq = path.evaluate(mid)
     m, c, g = path_terms(robot, mq, mdq, mddq)
-    return _Stations(path.length / n, dq, ddq, mq, mdq, m, c, g)
+    return _Stations(ds, dq, ddq, mq, mdq, m, c, g, tuple(within))
 
 
 def _solve_tridiagonal(diag: np.ndarray, off: np.ndarray, rhs: np.ndarray) -> np.ndarray:
@@ -245,23 +254,24 @@ class _PhasePlane:
             rows_h.append(h)
 
         inner = np.arange(1, n)
-        speed = np.max(np.abs(st.dq[1:-1]), axis=1)
-        add(inner, np.ones(n - 1), np.zeros(n - 1), vmax**2 / np.maximum(speed, MOVING) ** 2)
-        mid_speed = np.max(np.abs(st.mid_dq), axis=1)
-        add(k, np.full(n, 0.5), np.full(n, 0.5), vmax**2 / np.maximum(mid_speed, MOVING) ** 2)
         add(inner, -np.ones(n - 1), np.zeros(n - 1), np.zeros(n - 1))  # b > 0
-        for end in (0, 1):
-            dq, ddq = st.dq[k + end], st.ddq[k + end]
+        for u, dq, ddq in st.within:
+            # b(u) = (1 − u)·b_k + u·b_{k+1} ≤ (v / |q'|)², and
+            # ±(q'·(b_{k+1} − b_k)/(2Δs) + q''·b(u)) ≤ a_max, at s_k + u·Δs
+            speed = np.max(np.abs(dq), axis=1)
+            if u < 1.0:
+                add(k, np.full(n, 1.0 - u), np.full(n, u), vmax**2 / np.maximum(speed, MOVING) ** 2)
             for j in range(2):
-                for sign in (1.0, -1.0):  # ±(q'·(b_{k+1} − b_k)/(2Δs) + q''·b_end) ≤ a_max
-                    p = sign * (-dq[:, j] / (2 * ds) + (ddq[:, j] if end == 0 else 0.0))
-                    q = sign * (dq[:, j] / (2 * ds) + (ddq[:, j] if end == 1 else 0.0))
+                for sign in (1.0, -1.0):
+                    p = sign * (-dq[:, j] / (2 * ds) + (1.0 - u) * ddq[:, j])
+                    q = sign * (dq[:, j] / (2 * ds) + u * ddq[:, j])
                     add(k, p, q, np.full(n, amax))
         rk, rp, rq = np.concatenate(rows_k), np.concatenate(rows_p), np.concatenate(rows_q)
         # a coefficient on a fixed end station (b_0, b_N) is dropped: those b are 0
         rp = np.where(rk == 0, 0.0, rp)
         rq = np.where(rk + 1 == n, 0.0, rq)
         self.rows = _Rows(rk, rp, rq, np.concatenate(rows_h))
+        self.fastest_s = math.inf
 
     # --- the objective ----------------------------------------------------------------------------
 
@@ -341,7 +351,7 @@ class _PhasePlane:
         return -float(np.sum(np.log(slack))), grad, diag, off
 
     def _feasible(self, b: np.ndarray) -> bool:
-        return bool(np.all(b[1:-1] > 0) and np.all(self.rows.slack(b) > 0))
+        return bool((b[1:-1] > 0).all() and (self.rows.slack(b) > 0).all())
 
     def _merit(self, b: np.ndarray, t: float) -> float:
         """t·energy + barrier (inf outside the constraints)."""
@@ -352,9 +362,9 @@ class _PhasePlane:
     # --- solving ----------------------------------------------------------------------------------
 
     def start(self) -> np.ndarray:
-        """A strictly feasible b: the fastest profile the limits allow (forward and backward passes
-        over the constraints of each interval), slowed to lie inside them and inside the deadline.
-        Raises :class:`TrajectoryError` if even the fastest profile misses the deadline."""
+        """A b strictly inside the linear constraints: the fastest profile the limits allow
+        (forward and backward passes over the constraints of each interval), slowed to lie inside
+        them and, where it can, inside the deadline; its duration is kept as ``fastest_s``."""
         n, rows = self.n, self.rows
         by_k = [np.flatnonzero(rows.k == k) for k in range(n)]
         alone = (rows.q == 0) & (rows.p > 0)  # bounds on one station: b_k ≤ h / p
@@ -363,29 +373,41 @@ class _PhasePlane:
         forward = np.zeros(n + 1)
         for k in range(n - 1):
             r = by_k[k]
-            q, rest = rows.q[r], rows.h[r] - rows.p[r] * forward[k]
-            up = q > 0
-            bound = float(np.min(rest[up] / q[up])) if np.any(up) else np.inf
+            q, up = rows.q[r], rows.q[r] > 0
+            for _ in range(40):  # too fast at k to get through interval k at all: slow down at k
+                rest = rows.h[r] - rows.p[r] * forward[k]
+                bound = float(np.min(rest[up] / q[up])) if np.any(up) else np.inf
+                if bound > 0 or forward[k] == 0:
+                    break
+                forward[k] *= 0.5
             forward[k + 1] = max(0.0, min(bound, ceiling[k + 1]))
         backward = np.zeros(n + 1)
         for k in range(n - 1, 0, -1):
             r = by_k[k]
-            p, rest = rows.p[r], rows.h[r] - rows.q[r] * backward[k + 1]
-            up = p > 0
-            bound = float(np.min(rest[up] / p[up])) if np.any(up) else np.inf
+            p, up = rows.p[r], rows.p[r] > 0
+            for _ in range(40):
+                rest = rows.h[r] - rows.q[r] * backward[k + 1]
+                bound = float(np.min(rest[up] / p[up])) if np.any(up) else np.inf
+                if bound > 0 or backward[k + 1] == 0:
+                    break
+                backward[k + 1] *= 0.5
             backward[k] = max(0.0, min(bound, ceiling[k]))
         fastest = np.minimum(forward, backward)
         fastest[0] = fastest[-1] = 0.0
-        if np.any(fastest[1:-1] <= 0):
-            raise PlanningError("the time-scaling found no motion along the path within the limits")
+        # where a pass got stuck (a station the limits leave no speed at, as discretised), creep
+        floor = 1e-6 * max(float(np.max(fastest)), 1e-9)
+        stuck = bool(np.any(fastest[1:-1] < floor))
+        fastest[1:-1] = np.maximum(fastest[1:-1], floor)
         load = (rows.p * fastest[rows.k] + rows.q * fastest[rows.k + 1]) / np.where(rows.h > 0, rows.h, 1.0)
         scale = 1.0 / max(1.0, float(np.max(np.where(rows.h > 0, load, 0.0))))
-        t_fast = self.time(fastest * scale)
+        self.fastest_s = t_fast = self.time(fastest * scale)
         if t_fast >= self.t_max:
-            raise TrajectoryError(
-                f"deadline: this path needs at least {t_fast:.3f} s under the limits, more than the "
-                f"{self.t_max:.3f} s available"
-            )
+            if not stuck and self.time(fastest) > self.t_max * 1.001:  # about the fastest there is
+                raise TrajectoryError(
+                    f"deadline: this path needs {t_fast:.3f} s under the limits, more than the "
+                    f"{self.t_max:.3f} s available"
+                )
+            return fastest * scale * (1 - 1e-3)  # the barrier's deadline stage will tell
         lowest = (t_fast / self.t_max) ** 2 * scale  # slower than this misses the deadline
         return fastest * (0.5 * (lowest + scale * (1 - 1e-3)))
 
@@ -414,6 +436,11 @@ class _PhasePlane:
                     used += more
             steps += used
             if t >= t_end:
+                if self.time(b) > self.t_max * (1 + 1e-9):
+                    raise TrajectoryError(
+                        f"deadline: this path cannot arrive within {self.t_max:.3f} s under the limits "
+                        f"(the fastest timing found takes {min(self.fastest_s, self.time(b)):.3f} s)"
+                    )
                 return b, steps
             t = min(t * factor, t_end)
 
@@ -453,7 +480,7 @@ class _PhasePlane:
         """Newton's method on t·energy + barrier subject to T(b) = t_max, from ``b`` and ``lam``."""
         inner = slice(1, -1)
         norm, terms = self._residual(b, lam, t)
-        for steps in range(1, 81):
+        for steps in range(1, 41):
             _, d_e, o_e, g_t, d_t, o_t, _, d_b, o_b, r_b, r_t = terms
             weight = max(lam, 0.0)
             gt = g_t[inner]
@@ -540,9 +567,10 @@ def optimal_timing(
     velocity_limit: float | None = None,
     rate_hz: float = 1000.0,
     stations: int = 60,
-    jerk_s: float = 0.005,
+    jerk_s: float = 0.002,
     margin: float = 0.001,
     rounds: int = 3,
+    tolerance_j: float = 1e-6,
     clock: Callable[[], float] = time.perf_counter,
 ) -> TimeScaling:
     """The timing of ``path`` that minimises the predicted supply energy over the window
@@ -552,7 +580,8 @@ def optimal_timing(
 
     ``stations``: intervals of the speed profile along the path; ``rounds``: convex solves at
     most, each with the friction at the last solution's speeds and the hold term majorised there
-    (they stop once the energy changes by less than 0.1 µJ); ``jerk_s``: the box filter that
+    (they stop once the energy changes by less than 0.1 µJ); ``tolerance_j``: the barrier method's
+    duality gap at the end of each solve, J; ``jerk_s``: the box filter that
     brings the acceleration to zero at both ends and smooths its steps; ``margin``: the fraction of
     the limits kept in reserve for that filter (the limits are checked on the samples; should the
     filter still exceed one, the whole motion is slowed until it holds, and if that misses the
@@ -586,7 +615,8 @@ def optimal_timing(
             problem.set_friction(friction(robot, st.mid_dq * root[:, None]))
             if hold_copper > 0:
                 problem.penalty[1:-1] = -hold_copper * _time_gradient(st.ds, b)
-            b, used = problem.solve(b)
+            t_end = len(problem.rows.h) / tolerance_j
+            b, used = problem.solve(b, t0=t_end / 100, t_end=t_end)
             steps += used
             solves += 1
             value = problem.energy(b) - hold_copper * problem.time(b) - float(problem.penalty @ b)
@@ -639,11 +669,11 @@ def _fit(
 ) -> Trajectory:
     """Sample the profile; if the filtered samples exceed a limit, slow the whole motion until none does."""
     stretch = 1.0
-    for _ in range(8):
+    for _ in range(30):
         q = _positions(path, ds, b, rate_hz=rate_hz, jerk_samples=jerk, stretch=stretch)
         v, acc = _peaks(q, rate_hz)
         over = max(v / vmax, math.sqrt(acc / amax))
         if over <= 1.0:
             break
-        stretch *= over * (1 + 1e-6)
+        stretch *= over * (1 + 1e-4)
     return from_positions(q, rate_hz=rate_hz, velocity_limit=vmax, acceleration_limit=amax)

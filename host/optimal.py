@@ -1,0 +1,385 @@
+"""The energy-optimal motion between two poses: the grid planners' paths as candidates, each timed
+for the least supply energy, the best refined in path and timing together.
+
+The grid methods (:mod:`host.planning`) minimise ΣW, a proxy for copper loss at rest; what the
+supply pays also depends on the timing, the back-EMF work, the gearbox and the board's draw, over
+a window shared by every motion compared (the deadline plus the hold, in whole analyzer updates:
+:func:`energy_window_s`). So :func:`optimal_motion`:
+
+1. plans the candidates: ``exact``, ``paper``, ``equal-time`` and ``linear``, each also planned
+   from the goal back to the start (its reverse can differ where costs tie), and each reflected
+   about the straight joint line from start to goal where that stays inside the joint limits;
+   duplicates are dropped;
+2. times each one optimally (:func:`host.timing.optimal_timing`) along its FIR-smoothed trace, first
+   coarsely to rank them, then the best and the straight line finely;
+3. refines the best: its grid path smoothed more widely (the FIR filters of
+   :func:`host.trajectory.from_path` built for lower accelerations, which lower and broaden the
+   rounded corners), each timed optimally; the refined motion is kept only if it predicts less
+   energy;
+4. never returns a motion the model predicts to cost more than the optimally timed straight line.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from host.energy import WindowEnergy, analyzer_window_s, hold_power, window_energy
+from host.errors import PlanningError, TrajectoryError
+from host.grid import Grid
+from host.planning import plan
+from host.timing import SmoothPath, TimeScaling, optimal_timing
+from host.trajectory import Trajectory, from_path
+from protocol.robot import Robot
+
+__all__ = ["Candidate", "OptimalMotion", "energy_window_s", "optimal_motion"]
+
+GRID_METHODS = ("exact", "paper", "equal-time", "linear")
+SCREEN_STATIONS = 24  # speed-profile intervals when ranking candidates (energies within ~0.1%)
+FINAL_STATIONS = 60
+ROUNDINGS = (0.75, 0.55)  # the refinement's FIR roundings, as fractions of the acceleration limit
+
+
+def energy_window_s(deadline_s: float) -> float:
+    """The energy window shared by every motion compared against a deadline (s): the deadline
+    plus :data:`host.streaming.HOLD_S`, rounded up to whole analyzer updates (1.01 s → 1.25 s)."""
+    return analyzer_window_s(deadline_s)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Candidate:
+    """One candidate path and its predicted supply energies (J) over the shared window.
+
+    ``name``: the grid method, with ``reversed`` (planned from the goal) or ``reflected`` (about
+    the straight line), or the refinement's rounding; ``path_deg`` its grid path (``None`` for a
+    reflection); ``project_*``: as ``armhost run`` times it (:func:`host.trajectory.from_path`),
+    ``None`` if that timing misses the deadline or breaks a limit; ``optimal_*``: timed optimally
+    on the coarse profile that ranks the candidates, ``None`` (and ``note`` says why) if no timing
+    meets the deadline; ``fine_energy_j``: timed on the fine profile, for those that were (the
+    chosen one, the straight line)."""
+
+    name: str
+    path_deg: np.ndarray | None
+    project_energy_j: float | None
+    project_duration_s: float | None
+    optimal_energy_j: float | None = None
+    optimal_duration_s: float | None = None
+    fine_energy_j: float | None = None
+    note: str = ""
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "name": self.name,
+            "project_energy_j": self.project_energy_j,
+            "project_duration_s": self.project_duration_s,
+            "optimal_energy_j": self.optimal_energy_j,
+            "optimal_duration_s": self.optimal_duration_s,
+            "fine_energy_j": self.fine_energy_j,
+            "note": self.note,
+        }
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class OptimalMotion:
+    """The energy-optimal motion and how it was found.
+
+    ``trajectory``: θ1, θ2 at 1000 Hz, rest to rest, limits checked on its samples; ``chosen``:
+    the candidate it came from (``"… refined α=1.2"`` after the joint refinement); ``energy``: its
+    predicted energies over ``window_s``; ``deadline_s``: it arrives by then; ``baseline_j``: the
+    straight line as ``armhost run`` times it and ``linear_optimal_j`` timed optimally, both over
+    the same window; ``candidates``: every candidate's figures; ``timings_ms``: planning steps
+    (``plan`` the grid searches, ``screen`` the coarse timings, ``timing`` the fine ones,
+    ``refine`` the joint refinement, ``total``)."""
+
+    trajectory: Trajectory
+    chosen: str
+    energy: WindowEnergy
+    window_s: float
+    deadline_s: float
+    baseline_j: float
+    linear_optimal_j: float
+    candidates: tuple[Candidate, ...]
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def saving_pct(self) -> float:
+        """Predicted saving against the straight line as ``armhost run`` times it (%)."""
+        return 100.0 * (1.0 - self.energy.supply_j / self.baseline_j)
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "chosen": self.chosen,
+            "energy_j": self.energy.supply_j,
+            "duration_s": self.trajectory.duration_s,
+            "window_s": self.window_s,
+            "deadline_s": self.deadline_s,
+            "baseline_j": self.baseline_j,
+            "linear_optimal_j": self.linear_optimal_j,
+            "saving_pct": self.saving_pct,
+            "candidates": [c.to_json() for c in self.candidates],
+            "timings_ms": dict(self.timings_ms),
+        }
+
+
+@dataclass(slots=True, eq=False)
+class _Trace:
+    """A candidate while it is being timed."""
+
+    name: str
+    path_deg: np.ndarray | None
+    trace: np.ndarray  # (n, 2) rad: the FIR-smoothed trajectory's positions
+    project: Trajectory | None
+    screened: TimeScaling | None = None
+    timed: TimeScaling | None = None
+    note: str = ""
+
+
+def _reflect(points: np.ndarray, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """``points`` reflected about the straight line through ``start`` and ``goal``."""
+    axis = (goal - start) / np.linalg.norm(goal - start)
+    rel = points - start
+    return np.asarray(start + 2 * np.outer(rel @ axis, axis) - rel)
+
+
+def _inside(robot: Robot, points: np.ndarray) -> bool:
+    lim = robot.limits
+    t1, t2 = np.degrees(points[:, 0]), np.degrees(points[:, 1])
+    tol = 1e-9
+    return bool(
+        np.all(t1 >= lim.theta1_deg[0] - tol)
+        and np.all(t1 <= lim.theta1_deg[1] + tol)
+        and np.all(t2 >= lim.theta2_deg[0] - tol)
+        and np.all(t2 <= lim.theta2_deg[1] + tol)
+    )
+
+
+def _candidates(
+    robot: Robot,
+    grid: Grid,
+    costs: np.ndarray,
+    start: tuple[int, int],
+    goal: tuple[int, int],
+    acceleration_limit: float,
+) -> list[_Trace]:
+    vmax = robot.limits.velocity_rad_s
+    traces: list[_Trace] = []
+    seen: list[np.ndarray] = []
+
+    def add(name: str, path: np.ndarray) -> None:
+        for k, other in enumerate(seen):
+            if other.shape == path.shape and np.array_equal(other, path):
+                if name not in traces[k].name.split(" = "):
+                    traces[k].name += f" = {name}"
+                return
+        seen.append(path)
+        traj = from_path(np.radians(path), velocity_limit=vmax, acceleration_limit=acceleration_limit)
+        traces.append(_Trace(name, path, traj.q, traj))
+
+    for method in GRID_METHODS:
+        add(method, plan(costs, grid, start, goal, method, velocity_limit_rad_s=vmax).path_deg)
+        if method != "linear":
+            back = plan(costs, grid, goal, start, method, velocity_limit_rad_s=vmax).path_deg[::-1]
+            add(f"{method} reversed", np.ascontiguousarray(back))
+    a, b = traces[0].trace[0], traces[0].trace[-1]
+    for t in list(traces):
+        if t.name.startswith("linear") or t.project is None:
+            continue
+        mirrored = _reflect(t.trace, a, b)
+        if not _inside(robot, mirrored) or np.allclose(mirrored, t.trace, atol=1e-9):
+            continue
+        name = " = ".join(f"{n} reflected" for n in t.name.split(" = "))
+        p = t.project
+        project: Trajectory | None = Trajectory(
+            p.rate_hz, p.t, mirrored, _reflect_vectors(p.qd, a, b), _reflect_vectors(p.qdd, a, b),
+            p.velocity_limit, p.acceleration_limit,
+        )  # fmt: skip
+        assert project is not None
+        if np.max(np.abs(project.qd)) > vmax * (1 + 1e-9) or np.max(
+            np.abs(project.qdd)
+        ) > acceleration_limit * (1 + 1e-9):
+            project = None  # reflected off the axes, its timing breaks a joint's limit
+        traces.append(_Trace(name, None, mirrored, project))
+    return traces
+
+
+def _reflect_vectors(v: np.ndarray, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    axis = (goal - start) / np.linalg.norm(goal - start)
+    return np.asarray(2 * np.outer(v @ axis, axis) - v)
+
+
+def _time(
+    robot: Robot, trace: np.ndarray, *, acceleration_limit: float, deadline_s: float, window_s: float,
+    stations: int, rounds: int, clock: Callable[[], float],
+) -> TimeScaling:  # fmt: skip
+    return optimal_timing(
+        robot,
+        SmoothPath.through(trace),
+        acceleration_limit=acceleration_limit,
+        deadline_s=deadline_s,
+        window_s=window_s,
+        stations=stations,
+        rounds=rounds,
+        margin=0.001 if stations >= FINAL_STATIONS else 0.01,  # coarse profiles need more reserve
+        tolerance_j=1e-6 if stations >= FINAL_STATIONS else 1e-5,
+        clock=clock,
+    )
+
+
+def optimal_motion(
+    robot: Robot,
+    grid: Grid,
+    costs: np.ndarray,
+    start: tuple[int, int],
+    goal: tuple[int, int],
+    *,
+    acceleration_limit: float,
+    deadline_s: float | None = None,
+    refine: bool = True,
+    clock: Callable[[], float] = time.perf_counter,
+) -> OptimalMotion:
+    """The motion from ``start`` to ``goal`` (grid indices on ``grid``, whose power map is
+    ``costs``) that the model predicts to spend the least supply energy over the window
+    :func:`energy_window_s` of the deadline, arriving by ``deadline_s`` (default: the straight
+    line's duration as :func:`host.trajectory.from_path` times it), rest to rest, under the
+    robot's velocity limit, ``acceleration_limit`` and the actuators' limits.
+
+    Raises :class:`TrajectoryError` for bad limits or a deadline no candidate can meet (the message
+    says what the straight line needs), :class:`~host.errors.MotionInfeasibleError` if the arm
+    cannot follow any candidate, and what :func:`host.planning.plan` raises for bad points.
+    """
+    began = clock()
+    timings: dict[str, float] = {}
+    traces = _candidates(robot, grid, costs, start, goal, acceleration_limit)
+    timings["plan"] = (clock() - began) * 1e3
+    linear = next(t for t in traces if t.name.split(" = ")[0] == "linear")
+    assert linear.project is not None
+    if start == goal:
+        still = linear.project
+        energy = window_energy(robot, still, energy_window_s(deadline_s or 0.0))
+        only = Candidate(
+            "linear", linear.path_deg, energy.supply_j, still.duration_s, energy.supply_j, still.duration_s,
+            energy.supply_j,
+        )  # fmt: skip
+        timings["total"] = (clock() - began) * 1e3
+        return OptimalMotion(
+            still, "linear", energy, energy.window_s, deadline_s or 0.0, energy.supply_j, energy.supply_j,
+            (only,), timings,
+        )  # fmt: skip
+    deadline = linear.project.duration_s if deadline_s is None else float(deadline_s)
+    if not (math.isfinite(deadline) and deadline > 0):
+        raise TrajectoryError(f"deadline: must be a finite positive number of seconds, got {deadline:g}")
+    window = energy_window_s(max(deadline, linear.project.duration_s))  # covers the baseline too
+    supply_quiescent = robot.actuator.supply_v * robot.actuator.quiescent_a
+    hold_copper = hold_power(robot, np.radians(grid.degrees_of(np.array([goal]))[0])) - supply_quiescent
+
+    def timed(trace: np.ndarray, stations: int, rounds: int) -> TimeScaling:
+        return _time(
+            robot, trace, acceleration_limit=acceleration_limit, deadline_s=deadline, window_s=window,
+            stations=stations, rounds=rounds, clock=clock,
+        )  # fmt: skip
+
+    t0 = clock()
+    for t in traces:
+        try:
+            t.screened = timed(t.trace, SCREEN_STATIONS, 1)
+        except TrajectoryError as exc:
+            t.note = str(exc)
+    timings["screen"] = (clock() - t0) * 1e3
+    ranked = sorted((t for t in traces if t.screened is not None), key=lambda t: t.screened.energy.supply_j)  # type: ignore[union-attr]
+    if not ranked:
+        raise TrajectoryError(
+            f"deadline: no candidate path arrives by {deadline:.3f} s (the straight line: {linear.note})"
+        )
+    best = ranked[0]
+    t0 = clock()
+    final = best
+    if refine and best is not linear:
+
+        def screen(candidate: np.ndarray) -> float:
+            try:
+                return timed(candidate, SCREEN_STATIONS, 1).energy.supply_j
+            except (TrajectoryError, PlanningError):
+                return math.inf
+
+        refined = _refine(robot, best, acceleration_limit, screen)
+        if refined is not None:
+            final = _Trace(
+                f"{best.name}, rounded for {refined[0]:.3g} rad/s²", best.path_deg, refined[1], None
+            )
+            final.screened = timed(final.trace, SCREEN_STATIONS, 1)
+            traces.append(final)
+    timings["refine"] = (clock() - t0) * 1e3
+    t0 = clock()
+    rounds = 3 if hold_copper > 0 else 2
+    result: TimeScaling | None = None
+    for t in (final, best, linear):  # the finest timing of the best, falling back if it fails
+        if t.screened is None:
+            continue
+        try:
+            t.timed = timed(t.trace, FINAL_STATIONS, rounds)
+        except (TrajectoryError, PlanningError) as exc:
+            t.note = str(exc)
+            continue
+        result, chosen = t.timed, t.name
+        break
+    if result is None:
+        raise PlanningError("no candidate could be timed finely")
+    floor = math.inf
+    if linear.screened is not None:  # the straight line's optimal timing is the floor of every answer
+        if linear.timed is None:
+            linear.timed = timed(linear.trace, FINAL_STATIONS, rounds)
+        floor = linear.timed.energy.supply_j
+        if result.energy.supply_j > floor:
+            chosen, result = linear.name, linear.timed
+    timings["timing"] = (clock() - t0) * 1e3
+    baseline = window_energy(robot, linear.project, window).supply_j
+    candidates = tuple(_summary(robot, t, window, deadline) for t in traces)
+    timings["total"] = (clock() - began) * 1e3
+    return OptimalMotion(
+        result.trajectory, chosen, result.energy, window, deadline, baseline, floor, candidates, timings
+    )
+
+
+def _summary(robot: Robot, t: _Trace, window: float, deadline: float) -> Candidate:
+    project_j = project_s = None
+    if t.project is not None and t.project.duration_s <= deadline + 1e-9:
+        project_j, project_s = window_energy(robot, t.project, window).supply_j, t.project.duration_s
+    coarse = t.screened
+    return Candidate(
+        t.name,
+        t.path_deg,
+        project_j,
+        project_s,
+        coarse.energy.supply_j if coarse else None,
+        coarse.trajectory.duration_s if coarse else None,
+        t.timed.energy.supply_j if t.timed else None,
+        t.note,
+    )
+
+
+def _refine(
+    robot: Robot,
+    best: _Trace,
+    acceleration_limit: float,
+    screen: Callable[[np.ndarray], float],
+) -> tuple[float, np.ndarray] | None:
+    """The best candidate's grid path rounded more widely: its FIR-smoothed trace built for lower
+    accelerations than the limit (a wider first filter rounds the corners, lowers and broadens
+    their peaks), each timed coarsely; returns the rounding acceleration and trace that beat the
+    candidate, or ``None``."""
+    if best.path_deg is None or best.screened is None:
+        return None
+    vmax = robot.limits.velocity_rad_s
+    found: tuple[float, np.ndarray] | None = None
+    record = best.screened.energy.supply_j
+    for fraction in ROUNDINGS:
+        rounding = acceleration_limit * fraction
+        trace = from_path(np.radians(best.path_deg), velocity_limit=vmax, acceleration_limit=rounding).q
+        energy = screen(trace)
+        if energy < record:
+            record, found = energy, (rounding, trace)
+    return found
