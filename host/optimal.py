@@ -41,7 +41,8 @@ __all__ = ["Candidate", "OptimalMotion", "energy_window_s", "optimal_motion"]
 GRID_METHODS = ("exact", "paper", "equal-time", "linear")
 SCREEN_STATIONS = 24  # speed-profile intervals when ranking candidates (energies within ~0.1%)
 FINAL_STATIONS = 60
-ROUNDINGS = (0.75, 0.55)  # the refinement's FIR roundings, as fractions of the acceleration limit
+ROUNDING = 0.75  # candidates are rounded by from_path for this fraction of the acceleration limit
+ROUNDINGS = (1.0, 0.55)  # the refinement's other roundings
 
 
 def energy_window_s(deadline_s: float) -> float:
@@ -177,7 +178,12 @@ def _candidates(
                 return
         seen.append(path)
         traj = from_path(np.radians(path), velocity_limit=vmax, acceleration_limit=acceleration_limit)
-        traces.append(_Trace(name, path, traj.q, traj))
+        # the path to time: the grid path rounded a little wider than from_path rounds it, whose
+        # corners are exactly at the acceleration limit at full speed (no room for a timing to use)
+        trace = from_path(
+            np.radians(path), velocity_limit=vmax, acceleration_limit=ROUNDING * acceleration_limit
+        ).q
+        traces.append(_Trace(name, path, trace, traj))
 
     for method in GRID_METHODS:
         add(method, plan(costs, grid, start, goal, method, velocity_limit_rad_s=vmax).path_deg)
@@ -186,7 +192,7 @@ def _candidates(
             add(f"{method} reversed", np.ascontiguousarray(back))
     a, b = traces[0].trace[0], traces[0].trace[-1]
     for t in list(traces):
-        if t.name.startswith("linear") or t.project is None:
+        if "linear" in t.name.split(" = ") or t.project is None:
             continue
         mirrored = _reflect(t.trace, a, b)
         if not _inside(robot, mirrored) or np.allclose(mirrored, t.trace, atol=1e-9):
@@ -194,7 +200,7 @@ def _candidates(
         name = " = ".join(f"{n} reflected" for n in t.name.split(" = "))
         p = t.project
         project: Trajectory | None = Trajectory(
-            p.rate_hz, p.t, mirrored, _reflect_vectors(p.qd, a, b), _reflect_vectors(p.qdd, a, b),
+            p.rate_hz, p.t, _reflect(p.q, a, b), _reflect_vectors(p.qd, a, b), _reflect_vectors(p.qdd, a, b),
             p.velocity_limit, p.acceleration_limit,
         )  # fmt: skip
         assert project is not None
@@ -255,7 +261,7 @@ def optimal_motion(
     timings: dict[str, float] = {}
     traces = _candidates(robot, grid, costs, start, goal, acceleration_limit)
     timings["plan"] = (clock() - began) * 1e3
-    linear = next(t for t in traces if t.name.split(" = ")[0] == "linear")
+    linear = next(t for t in traces if "linear" in t.name.split(" = "))
     assert linear.project is not None
     if start == goal:
         still = linear.project

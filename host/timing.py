@@ -139,7 +139,8 @@ class TimeScaling:
 class _Stations:
     """The path's geometry and dynamics at N + 1 stations and N interval midpoints."""
 
-    ds: float
+    s: np.ndarray  # the stations along the path (N + 1,), denser towards both ends
+    ds: np.ndarray  # interval lengths (N,)
     dq: np.ndarray  # q' at stations (N + 1, 2)
     ddq: np.ndarray  # q'' at stations
     mid_q: np.ndarray  # q at midpoints (N, 2)
@@ -153,18 +154,26 @@ class _Stations:
 CHECKED_AT = (0.0, 0.25, 0.5, 0.75, 1.0)  # fractions of each interval where the limits are imposed
 
 
+ENDS_WEIGHT = 0.5  # share of the stations spaced as Chebyshev points (dense at the ends) vs evenly
+
+
 def _stations(robot: Robot, path: SmoothPath, n: int) -> _Stations:
-    s = np.linspace(0.0, path.length, n + 1)
+    """N intervals along the path, half evenly spaced and half as Chebyshev points: the motion
+    starts and ends at rest, where a profile with constant s̈ per interval needs short intervals
+    to ramp up as fast as the limits allow."""
+    u = np.arange(n + 1) / n
+    s = path.length * ((1 - ENDS_WEIGHT) * u + ENDS_WEIGHT * (1 - np.cos(np.pi * u)) / 2)
+    s[0], s[-1] = 0.0, path.length
     _, dq, ddq = path.evaluate(s)
-    ds = path.length / n
+    ds = np.diff(s)
     within = []
-    for u in CHECKED_AT:
-        _, du, ddu = path.evaluate(s[:-1] + u * ds)
-        within.append((u, du, ddu))
+    for f in CHECKED_AT:
+        _, du, ddu = path.evaluate(s[:-1] + f * ds)
+        within.append((f, du, ddu))
     mid = 0.5 * (s[:-1] + s[1:])
     mq, mdq, mddq = path.evaluate(mid)
     m, c, g = path_terms(robot, mq, mdq, mddq)
-    return _Stations(ds, dq, ddq, mq, mdq, m, c, g, tuple(within))
+    return _Stations(s, ds, dq, ddq, mq, mdq, m, c, g, tuple(within))
 
 
 def _solve_tridiagonal(diag: np.ndarray, off: np.ndarray, rhs: np.ndarray) -> np.ndarray:
@@ -230,8 +239,8 @@ class _PhasePlane:
         eta = a.efficiency
         self.rho = a.resistance_ohm / (a.gear_ratio * a.torque_constant_nm_per_a) ** 2
         # per joint and interval, shape (2, N): τ = α·b_k + β·b_{k+1} + γ
-        self.alpha = (-st.m / (2 * ds) + st.c / 2).T
-        self.beta = (st.m / (2 * ds) + st.c / 2).T
+        self.alpha = (-st.m / (2 * ds[:, None]) + st.c / 2).T
+        self.beta = (st.m / (2 * ds[:, None]) + st.c / 2).T
         self.sigma = np.where(st.mid_dq >= 0, 1.0, -1.0).T
         self.moving = (np.abs(st.mid_dq) > MOVING).T
         self.kappa = (
@@ -412,15 +421,18 @@ class _PhasePlane:
         return fastest * (0.5 * (lowest + scale * (1 - 1e-3)))
 
     def solve(
-        self, b: np.ndarray, *, t0: float = 1e7, t_end: float = 1e9, factor: float = 100.0
-    ) -> tuple[np.ndarray, int]:
-        """Minimise the energy from the strictly feasible ``b`` by the barrier method (parameter t
-        from ``t0`` to ``t_end``, by ``factor``), arriving by ``t_max``; returns b and the Newton
-        steps taken. Where the deadline binds it is an equality ``T(b) = t_max`` whose multiplier
-        is solved for alongside b (Newton's method for equality constraints from an infeasible
-        start, B&V §10.3); a stage that ends early, or with a negative multiplier, frees it."""
-        t, steps, lam = t0, 0, 0.0
-        deadline = False
+        self, b: np.ndarray, *, lam: float = 0.0, t0: float = 1e7, t_end: float = 1e9, factor: float = 100.0
+    ) -> tuple[np.ndarray, float, int]:
+        """Minimise the energy from ``b`` (strictly inside the linear constraints) by the barrier
+        method, its parameter t from ``t0`` to ``t_end`` by ``factor``, arriving by ``t_max``;
+        returns b, the deadline's multiplier (J/s, scaled by t_end) and the Newton steps taken.
+
+        The deadline is first taken to bind, as an equality ``T(b) = t_max`` whose multiplier is
+        solved for alongside b (Newton's method for equality constraints from an infeasible start,
+        B&V §10.3); a stage that ends with a negative multiplier frees it, and a free stage that
+        ends late binds it again. Raises :class:`TrajectoryError` if the deadline is not met."""
+        t, steps = t0, 0
+        deadline = True
         while True:
             if deadline:
                 b, lam, used = self._stage_deadline(b, t, lam)
@@ -436,12 +448,13 @@ class _PhasePlane:
                     used += more
             steps += used
             if t >= t_end:
-                if self.time(b) > self.t_max * (1 + 1e-9):
+                if self.time(b) > self.t_max * (1 + 1e-6):
                     raise TrajectoryError(
                         f"deadline: this path cannot arrive within {self.t_max:.3f} s under the limits "
                         f"(the fastest timing found takes {min(self.fastest_s, self.time(b)):.3f} s)"
                     )
-                return b, steps
+                return b, lam / t, steps
+            lam *= factor if t * factor <= t_end else t_end / t
             t = min(t * factor, t_end)
 
     def _stage_free(self, b: np.ndarray, t: float) -> tuple[np.ndarray, int]:
@@ -509,26 +522,27 @@ class _PhasePlane:
         return b, lam, steps
 
 
-def _interval_times(ds: float, b: np.ndarray) -> np.ndarray:
+def _interval_times(ds: np.ndarray, b: np.ndarray) -> np.ndarray:
     root = np.sqrt(np.maximum(b, 0.0))
     out: np.ndarray = 2 * ds / (root[:-1] + root[1:])
     return out
 
 
-def _time_gradient(ds: float, b: np.ndarray) -> np.ndarray:
-    """∂T/∂b_k for k = 1..N−1 (T = Σ 2Δs / (√b_k + √b_{k+1}))."""
+def _time_gradient(ds: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """∂T/∂b_k for k = 1..N−1 (T = Σ 2Δs_k / (√b_k + √b_{k+1}))."""
     root = np.sqrt(np.maximum(b, 1e-12))
     pair = (root[:-1] + root[1:]) ** 2
     inner = root[1:-1]
-    out: np.ndarray = -ds / inner * (1 / pair[:-1] + 1 / pair[1:])
+    out: np.ndarray = -(ds[:-1] / pair[:-1] + ds[1:] / pair[1:]) / inner
     return out
 
 
 def _positions(
-    path: SmoothPath, ds: float, b: np.ndarray, *, rate_hz: float, jerk_samples: int, stretch: float
+    path: SmoothPath, st: _Stations, b: np.ndarray, *, rate_hz: float, jerk_samples: int, stretch: float
 ) -> np.ndarray:
     """Positions of the profile ``b`` at the stations, slowed by ``stretch``, sampled at ``rate_hz``,
     its speed box-filtered over ``jerk_samples`` samples; still over the first and last interval."""
+    ds = st.ds
     dt = _interval_times(ds, b) * stretch
     t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
     h = 1.0 / rate_hz
@@ -536,9 +550,9 @@ def _positions(
     t = np.arange(n + 1) * h * (t_nodes[-1] / (n * h))  # n whole samples: slowed by at most one
     k = np.clip(np.searchsorted(t_nodes, t, side="right") - 1, 0, len(dt) - 1)
     v0 = np.sqrt(np.maximum(b[k], 0.0)) / stretch
-    acc = (b[k + 1] - b[k]) / (2 * ds) / stretch**2
+    acc = (b[k + 1] - b[k]) / (2 * ds[k]) / stretch**2
     tau = t - t_nodes[k]
-    s = np.minimum(ds * k + v0 * tau + 0.5 * acc * tau**2, path.length)
+    s = np.minimum(st.s[k] + v0 * tau + 0.5 * acc * tau**2, path.length)
     s[-1] = path.length
     steps = np.diff(s)
     if jerk_samples > 1:
@@ -609,23 +623,30 @@ def optimal_timing(
         problem = _PhasePlane(robot, st, vmax=vmax * (1 - margin), amax=amax * (1 - margin) ** 2, t_max=t_max)
         t0 = clock()
         b = problem.start()
-        previous = math.inf
+        previous, lam = math.inf, 0.0
+        t_end = len(problem.rows.h) / tolerance_j
+        t_start = t_end / 100
         for _ in range(rounds):  # friction at the last speeds; the hold term majorised at the last timing
             root = np.sqrt(0.5 * (b[:-1] + b[1:]))
             problem.set_friction(friction(robot, st.mid_dq * root[:, None]))
             if hold_copper > 0:
                 problem.penalty[1:-1] = -hold_copper * _time_gradient(st.ds, b)
-            t_end = len(problem.rows.h) / tolerance_j
-            b, used = problem.solve(b, t0=t_end / 100, t_end=t_end)
+            try:
+                b, lam, used = problem.solve(b, lam=lam * t_start, t0=t_start, t_end=t_end)
+            except TrajectoryError:
+                if t_start == t_end / 100:
+                    raise
+                # the warm start stalled at the boundary: solve this round afresh
+                b, lam, used = problem.solve(problem.start(), t0=t_end / 100, t_end=t_end)
             steps += used
             solves += 1
             value = problem.energy(b) - hold_copper * problem.time(b) - float(problem.penalty @ b)
             if abs(previous - value) < 1e-7:
                 break
             previous = value
-            b = _inside(problem, b)
+            t_start = t_end  # the next round starts from this solution, already on the central path
         solve_s += clock() - t0
-        traj = _fit(path, st.ds, b, rate_hz, jerk_samples, vmax, acceleration_limit)
+        traj = _fit(path, st, b, rate_hz, jerk_samples, vmax, acceleration_limit)
         if traj.duration_s > deadline_s + 1e-9:  # the samples needed slowing: keep more in reserve
             if margin >= 0.1:
                 raise TrajectoryError(
@@ -646,17 +667,6 @@ def optimal_timing(
     return TimeScaling(best[0], best[1], solves, steps, solve_s, clock() - began)
 
 
-def _inside(problem: _PhasePlane, b: np.ndarray) -> np.ndarray:
-    """``b`` moved a little towards the start point, so that the next barrier solve starts strictly
-    inside (a solution lies within 1/t of the constraints)."""
-    inner = problem.start()
-    for weight in (1e-3, 1e-2, 1e-1, 0.5):
-        trial = (1 - weight) * b + weight * inner
-        if problem._feasible(trial):
-            return trial
-    return inner
-
-
 def _duty_excess(robot: Robot, traj: Trajectory) -> float:
     """The largest |duty| over max_duty and |current| over the current limit on the samples."""
     a = robot.actuator
@@ -665,12 +675,12 @@ def _duty_excess(robot: Robot, traj: Trajectory) -> float:
 
 
 def _fit(
-    path: SmoothPath, ds: float, b: np.ndarray, rate_hz: float, jerk: int, vmax: float, amax: float
+    path: SmoothPath, st: _Stations, b: np.ndarray, rate_hz: float, jerk: int, vmax: float, amax: float
 ) -> Trajectory:
     """Sample the profile; if the filtered samples exceed a limit, slow the whole motion until none does."""
     stretch = 1.0
     for _ in range(30):
-        q = _positions(path, ds, b, rate_hz=rate_hz, jerk_samples=jerk, stretch=stretch)
+        q = _positions(path, st, b, rate_hz=rate_hz, jerk_samples=jerk, stretch=stretch)
         v, acc = _peaks(q, rate_hz)
         over = max(v / vmax, math.sqrt(acc / amax))
         if over <= 1.0:
