@@ -616,11 +616,14 @@ def optimal_timing(
     st = _stations(robot, path, stations)
     a = robot.actuator
     hold_copper = hold_power(robot, path.goal) - a.supply_v * a.quiescent_a
-    amax = acceleration_limit
+    slowdown = 1.0  # > 1 where the bridge's duty limit needs a slower motion than the limits allow
     solve_s, solves, steps = 0.0, 0, 0
     best: tuple[Trajectory, WindowEnergy] | None = None
+    last: Trajectory | None = None
     for _ in range(8):  # reserves and duty: each round solves the programme afresh
-        problem = _PhasePlane(robot, st, vmax=vmax * (1 - margin), amax=amax * (1 - margin) ** 2, t_max=t_max)
+        v_cap = vmax * (1 - margin) / slowdown
+        a_cap = acceleration_limit * (1 - margin) ** 2 / slowdown**2
+        problem = _PhasePlane(robot, st, vmax=v_cap, amax=a_cap, t_max=t_max)
         t0 = clock()
         b = problem.start()
         previous, lam = math.inf, 0.0
@@ -659,9 +662,13 @@ def optimal_timing(
         if excess <= 1.0:
             best = (traj, window_energy(robot, traj, window))
             break
-        amax /= excess * 1.02  # the bridge cannot drive these accelerations: lower them
-        check_limits(vmax, amax)
+        # the bridge cannot drive this motion: slow it (every term of the voltage but gravity's
+        # scales with speed or acceleration), keeping its limits as they were for the samples
+        slowdown *= 1.02 * excess
+        last = traj
     if best is None:
+        if last is not None:
+            check_trajectory(robot, last)  # raises MotionInfeasibleError naming the joint and figure
         raise PlanningError("the time scaling found no timing of this path within the duty limit")
     check_trajectory(robot, best[0])
     return TimeScaling(best[0], best[1], solves, steps, solve_s, clock() - began)

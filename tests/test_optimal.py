@@ -1,0 +1,122 @@
+"""The energy-optimal motion: the paper's move 5% below the straight line, never above the
+optimally timed straight line on moves across the workspace, more saving with more time, and the
+predictions measured on the rig's power analyzer."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from rig_energy import measured_energy
+
+from host.energy import check_trajectory
+from host.grid import Grid
+from host.optimal import OptimalMotion, energy_window_s, optimal_motion
+from host.powermap import power_map
+from protocol.robot import Robot
+
+
+@pytest.fixture(scope="module")
+def costs(robot: Robot, grid_1deg: Grid) -> np.ndarray:
+    return power_map(robot, grid_1deg)
+
+
+def motion(
+    robot: Robot, grid: Grid, costs: np.ndarray, start: tuple[int, int], goal: tuple[int, int], **kw: float
+) -> OptimalMotion:
+    start_i, goal_i = grid.index_of(start, "start"), grid.index_of(goal, "goal")
+    return optimal_motion(robot, grid, costs, start_i, goal_i, acceleration_limit=20.0, **kw)
+
+
+@pytest.fixture(scope="module")
+def paper(robot: Robot, grid_1deg: Grid, costs: np.ndarray) -> OptimalMotion:
+    return motion(robot, grid_1deg, costs, (0, 0), (90, 0))
+
+
+def test_the_energy_window_is_the_deadline_plus_the_hold_in_whole_updates() -> None:
+    assert energy_window_s(1.01) == pytest.approx(1.25)
+    assert energy_window_s(2.0) == pytest.approx(2.2)
+
+
+def test_the_papers_move_saves_five_percent_against_the_straight_line(paper: OptimalMotion) -> None:
+    assert paper.deadline_s == pytest.approx(1.01)  # the straight line as armhost run times it
+    assert paper.window_s == pytest.approx(1.25)
+    assert paper.saving_pct >= 5.0
+    assert paper.energy.supply_j <= paper.linear_optimal_j
+    assert paper.trajectory.duration_s <= paper.deadline_s
+    assert not paper.chosen.startswith("linear")
+    names = " = ".join(c.name for c in paper.candidates)
+    for method in ("exact", "paper", "equal-time", "linear", "reversed", "reflected"):
+        assert method in names
+    assert set(paper.timings_ms) >= {"plan", "screen", "refine", "timing", "total"}
+    # the straight line timed optimally: most of the gap is timing, not path (the issue's 3.5%)
+    assert 100 * (1 - paper.linear_optimal_j / paper.baseline_j) >= 3.3
+
+
+MOVES = [
+    ((90, 0), (0, 0)),  # lowering
+    ((0, 0), (45, 45)),
+    ((30, -60), (120, 40)),  # crossing θ2 = 0
+    ((120, 40), (30, -60)),
+    ((0, -90), (90, 90)),
+    ((10, 30), (170, -30)),
+    ((180, 0), (0, 0)),  # from the limit θ1 = 180°
+    ((0, 0), (180, 0)),
+    ((90, -180), (90, 180)),  # θ2 from limit to limit
+    ((45, -170), (135, 170)),
+    ((60, 20), (60, -20)),
+    ((0, 90), (90, -90)),
+    ((150, -45), (20, 60)),
+    ((90, 90), (90, -90)),
+    ((0, 180), (180, -180)),  # corner to corner
+    ((20, 0), (160, 0)),
+    ((100, -120), (40, 10)),
+    ((5, 5), (175, -175)),
+    ((70, -10), (110, 10)),
+    ((135, 0), (20, -40)),
+    ((0, -45), (0, 45)),
+]
+
+
+@pytest.mark.parametrize(("start", "goal"), MOVES, ids=[f"{s}->{g}" for s, g in MOVES])
+def test_never_above_the_optimally_timed_straight_line(
+    robot: Robot, grid_1deg: Grid, costs: np.ndarray, start: tuple[int, int], goal: tuple[int, int]
+) -> None:
+    m = motion(robot, grid_1deg, costs, start, goal)
+    assert math.isfinite(m.linear_optimal_j)
+    assert m.energy.supply_j <= m.linear_optimal_j
+    assert m.linear_optimal_j < m.baseline_j  # timing alone pays
+    assert m.trajectory.duration_s <= m.deadline_s
+    check_trajectory(robot, m.trajectory)
+    traj = m.trajectory
+    assert np.max(np.abs(traj.qd)) <= robot.limits.velocity_rad_s and np.max(np.abs(traj.qdd)) <= 20.0
+    np.testing.assert_allclose(np.degrees(traj.q[[0, -1]]), [start, goal], atol=1e-9)
+    assert np.all(traj.qd[[0, -1]] == 0) and np.all(traj.qdd[[0, -1]] == 0)
+
+
+def test_more_time_never_saves_less(robot: Robot, grid_1deg: Grid, costs: np.ndarray) -> None:
+    """With a later deadline the motion may take longer where that pays, never losing what it saved
+    (in joules: the window grows with the deadline, so the same joules are a smaller percentage)."""
+    saved = []
+    for deadline in (1.01, 1.25, 1.5, 2.0):
+        m = motion(robot, grid_1deg, costs, (0, 0), (90, 0), deadline_s=deadline)
+        assert m.window_s == pytest.approx(energy_window_s(deadline))
+        assert m.trajectory.duration_s <= deadline
+        saved.append(m.baseline_j - m.energy.supply_j)
+    assert all(later >= earlier - 2e-5 for earlier, later in itertools.pairwise(saved))
+
+
+def test_start_at_the_goal_holds_still(robot: Robot, grid_1deg: Grid, costs: np.ndarray) -> None:
+    m = motion(robot, grid_1deg, costs, (30, 30), (30, 30))
+    assert np.all(m.trajectory.qd == 0)
+    assert m.energy.supply_j == pytest.approx(m.baseline_j)
+
+
+@pytest.mark.parametrize(("start", "goal"), [((0, 0), (90, 0)), ((0, 0), (45, 45)), ((30, -60), (120, 40))])
+def test_the_rig_measures_what_the_model_predicts(
+    robot: Robot, grid_1deg: Grid, costs: np.ndarray, start: tuple[int, int], goal: tuple[int, int]
+) -> None:
+    m = motion(robot, grid_1deg, costs, start, goal)
+    assert m.energy.supply_j == pytest.approx(measured_energy(robot, m.trajectory, m.window_s), rel=0.01)
