@@ -1,11 +1,13 @@
 """Planning time and optimal energy of the energy-optimal motion, beside a general solver.
 
 Ours: :func:`host.optimal.optimal_motion` (grid candidates, each timed by the phase-plane barrier
-method, the best refined). Anchor: the same optimal-control problem — path and timing together —
-transcribed directly (piecewise-constant joint accelerations on a uniform time grid, the motion
-ending at the same time as ours) and solved by IPOPT through CasADi, from the straight line timed
-as ``armhost run`` times it. Both trajectories are scored by the same host model
-(:func:`host.energy.window_energy`) over the same window. Run side by side in one process::
+method of :mod:`host.timing`, the best refined). Anchor: the same optimal-control problem — path
+and timing together, the same model, limits and arrival time — transcribed directly (joint
+accelerations piecewise constant on a uniform time grid) and solved by IPOPT through CasADi, once
+from the straight line as ``armhost run`` times it (a cold start) and once from our answer (how far
+ours is from the optimum nearby). Every trajectory is scored by the same host model
+(:func:`host.energy.window_energy`) over the same window. The import costs are measured in fresh
+interpreters. Run side by side in one process::
 
     .venv/bin/python bench/bench_optimal.py [--start 0,0] [--goal 90,0] [--repeat 5]
 
@@ -17,11 +19,13 @@ from __future__ import annotations
 import argparse
 import math
 import statistics
+import subprocess
+import sys
 import time
 
 import numpy as np
 
-from host.energy import analyzer_window_s, window_energy
+from host.energy import window_energy
 from host.grid import Grid
 from host.optimal import optimal_motion
 from host.powermap import power_map
@@ -30,11 +34,17 @@ from protocol.robot import Robot, load_robot
 
 
 def collocation(
-    robot: Robot, start: np.ndarray, goal: np.ndarray, guess: Trajectory, *, duration_s: float,
-    acceleration_limit: float, intervals: int = 100,
-) -> tuple[Trajectory, float]:  # fmt: skip
+    robot: Robot,
+    start: np.ndarray,
+    goal: np.ndarray,
+    guess: Trajectory,
+    *,
+    duration_s: float,
+    acceleration_limit: float,
+    intervals: int = 100,
+) -> tuple[Trajectory, float]:
     """The anchor: min ∫ supply power dt over path and timing, by IPOPT; returns the trajectory
-    (sampled at 1 kHz) and the solver's wall time (s, building the problem included)."""
+    (sampled at 1 kHz) and the wall time (s), building the problem included."""
     import casadi as ca
 
     began = time.perf_counter()
@@ -70,9 +80,8 @@ def collocation(
         ]  # fmt: skip
         for j in range(2):
             x = tau[j] * ca.tanh(vm[j] / 0.01)  # positive while the motor drives
-            back = 0.5 * (1 - ca.tanh(x / 2e-4))  # 1 when back-driven (the host model's law, smoothed)
-            eff = eta + (1 / eta - eta) * back
-            i = tau[j] / (nkt * eff)
+            back = 0.5 * (1 - ca.tanh(x / 2e-4))  # 1 when back-driven: the host model's law, smoothed
+            i = tau[j] / (nkt * (eta + (1 / eta - eta) * back))
             energy += h * (a.resistance_ohm * i**2 + emf * vm[j] * i)
     opti.minimize(energy)
     opti.subject_to(q[:, 0] == start)
@@ -87,25 +96,36 @@ def collocation(
     t_guess = np.linspace(0.0, guess.duration_s, n + 1)
     opti.set_initial(q, np.stack([np.interp(t_guess, guess.t, guess.q[:, j]) for j in range(2)]))
     opti.set_initial(v, np.stack([np.interp(t_guess, guess.t, guess.qd[:, j]) for j in range(2)]))
-    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes", "max_iter": 500})
+    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes", "max_iter": 1000})
     sol = opti.solve()
     wall = time.perf_counter() - began
     qs, vs, accs = sol.value(q), sol.value(v), sol.value(acc)
-    # sample the piecewise-constant accelerations at 1 kHz, exactly
-    rate = 1000.0
+    rate = 1000.0  # the piecewise-constant accelerations sampled exactly at 1 kHz
     t = np.arange(round(duration_s * rate) + 1) / rate
     k = np.minimum((t / h).astype(int), n - 1)
-    tau = t - k * h
-    pos = qs[:, k] + vs[:, k] * tau + 0.5 * accs[:, k] * tau**2
-    pos = np.vstack([pos.T[:1], pos.T, pos.T[-1:]])
+    dt = t - k * h
+    pos = (qs[:, k] + vs[:, k] * dt + 0.5 * accs[:, k] * dt**2).T
+    pos = np.vstack([pos[:1], pos, pos[-1:]])
+    # the limits hold at the nodes 10 ms apart, and between them up to sampling
     traj = from_positions(
         pos, rate_hz=rate, velocity_limit=vmax * 1.01, acceleration_limit=acceleration_limit * 1.2
     )
     return traj, wall
 
 
+def import_s(code: str, repeat: int = 3) -> float:
+    """Median wall time (s) of a fresh interpreter running ``code``, less one that does nothing."""
+
+    def run(source: str) -> float:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", source], check=True)
+        return time.perf_counter() - t0
+
+    return statistics.median(run(code) - run("pass") for _ in range(repeat))
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     parser.add_argument("--start", default="0,0")
     parser.add_argument("--goal", default="90,0")
     parser.add_argument("--acceleration-limit", type=float, default=20.0)
@@ -117,41 +137,41 @@ def main() -> None:
     s_deg = tuple(float(x) for x in args.start.split(","))
     g_deg = tuple(float(x) for x in args.goal.split(","))
     start, goal = grid.index_of(s_deg, "start"), grid.index_of(g_deg, "goal")
-    ours_s = []
+    amax = args.acceleration_limit
+    runs = []
     for _ in range(args.repeat):
         t0 = time.perf_counter()
-        motion = optimal_motion(robot, grid, costs, start, goal, acceleration_limit=args.acceleration_limit)
-        ours_s.append(time.perf_counter() - t0)
+        motion = optimal_motion(robot, grid, costs, start, goal, acceleration_limit=amax)
+        runs.append(time.perf_counter() - t0)
+    ours_s = statistics.median(runs)
+    window = motion.window_s
     vmax = robot.limits.velocity_rad_s
-    linear = from_path(
-        np.radians([s_deg, g_deg]) if s_deg[1] == g_deg[1] else np.radians(np.array([s_deg, g_deg])),
-        velocity_limit=vmax, acceleration_limit=args.acceleration_limit,
-    )  # fmt: skip
-    window = analyzer_window_s(motion.deadline_s)
-    anchor, anchor_s = collocation(
-        robot, np.radians(s_deg), np.radians(g_deg), linear, duration_s=motion.trajectory.duration_s,
-        acceleration_limit=args.acceleration_limit,
-    )  # fmt: skip
-    e_anchor = window_energy(robot, anchor, window).supply_j
-    ours = statistics.median(ours_s)
-    print(
-        f"({args.start}) → ({args.goal}), acceleration ≤ {args.acceleration_limit:g} rad/s², window {window:.2f} s"
+    line = from_path(np.radians(np.array([s_deg, g_deg])), velocity_limit=vmax, acceleration_limit=amax)
+    endpoints = (np.radians(s_deg), np.radians(g_deg))
+    duration = motion.trajectory.duration_s
+    rows = [("ours: " + motion.chosen, ours_s, motion.energy.supply_j)]
+    for label, guess in (("from the straight line", line), ("from ours", motion.trajectory)):
+        traj, wall = collocation(robot, *endpoints, guess, duration_s=duration, acceleration_limit=amax)
+        rows.append((f"CasADi + IPOPT, {label}", wall, window_energy(robot, traj, window).supply_j))
+    ours_import = import_s("import host.optimal")
+    anchor_import = import_s(
+        "import casadi as ca; x = ca.SX.sym('x'); "
+        "ca.nlpsol('s', 'ipopt', {'x': x, 'f': x**2}, {'print_time': False, 'ipopt.print_level': 0})"
     )
-    print(f"{'planner':<44}{'time':>10}{'energy':>11}{'vs linear':>11}")
+    print(f"({args.start}) → ({args.goal}), acceleration ≤ {amax:g} rad/s², window {window:.2f} s")
+    print(f"{'planner':<58}{'time':>9}{'energy':>11}{'vs linear':>11}")
+    for label, wall, energy in rows:
+        saving = 100 * (1 - energy / motion.baseline_j)
+        print(f"{label[:57]:<58}{wall * 1e3:>7.0f}ms{energy:>9.5f} J{saving:>10.2f}%")
+    base, best_line = motion.baseline_j, motion.linear_optimal_j
+    print(f"linear as armhost run times it {base:.5f} J, optimally timed {best_line:.5f} J")
+    print(f"time ratio, anchor from the straight line / ours: {rows[1][1] / ours_s:.1f}×")
     print(
-        f"{'ours: ' + motion.chosen:<44}{ours * 1e3:>8.0f}ms{motion.energy.supply_j:>9.5f} J"
-        f"{100 * (1 - motion.energy.supply_j / motion.baseline_j):>10.2f}%"
+        f"imports in a fresh interpreter: ours {ours_import * 1e3:.0f} ms, "
+        f"CasADi + IPOPT {anchor_import * 1e3:.0f} ms"
     )
-    print(
-        f"{'anchor: CasADi + IPOPT, path and timing':<44}{anchor_s * 1e3:>8.0f}ms{e_anchor:>9.5f} J"
-        f"{100 * (1 - e_anchor / motion.baseline_j):>10.2f}%"
-    )
-    print(
-        f"linear as armhost run times it: {motion.baseline_j:.5f} J; optimally timed {motion.linear_optimal_j:.5f} J"
-    )
-    print(
-        f"time ratio anchor / ours: {anchor_s / ours:.1f}×; ours (median of {args.repeat}): {motion.timings_ms}"
-    )
+    steps = ", ".join(f"{k} {v:.0f} ms" for k, v in motion.timings_ms.items())
+    print(f"ours: median of {args.repeat} runs; the last: {steps}")
 
 
 if __name__ == "__main__":
