@@ -219,7 +219,8 @@ def window_energy(robot: Robot, trajectory: Trajectory, window_s: float | None =
 def check_motion(robot: Robot, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, t: np.ndarray) -> None:
     """Raise :class:`MotionInfeasibleError` unless the actuators can produce the samples: every
     duty within ``max_duty`` and every current within ``current_limit_a``. The message names the
-    joint, the figure needed against the one available, and the time and pose where it is worst."""
+    joint, the figure needed against the one available, and the time (``t``; NaN for poses held
+    still) and pose where it is worst."""
     a = robot.actuator
     e = electrical(robot, q, qd, qdd)
     q = np.asarray(q, dtype=np.float64).reshape(-1, 2)
@@ -231,9 +232,8 @@ def check_motion(robot: Robot, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, t
         return
     use_duty = duty_excess[worst_duty] >= current_excess[worst_current]
     k, j = (int(x) for x in (worst_duty if use_duty else worst_current))
-    where = (
-        f"at t = {float(t[k]):.3f} s, (θ1, θ2) = ({math.degrees(q[k, 0]):.1f}°, {math.degrees(q[k, 1]):.1f}°)"
-    )
+    pose = f"(θ1, θ2) = ({math.degrees(q[k, 0]):.1f}°, {math.degrees(q[k, 1]):.1f}°)"
+    where = f"at t = {float(t[k]):.3f} s, {pose}" if math.isfinite(float(t[k])) else f"holding at {pose}"
     speed = np.asarray(qd, dtype=np.float64).reshape(-1, 2)
     at_rest = bool(np.all(speed[k] == 0) and np.all(np.asarray(qdd).reshape(-1, 2)[k] == 0))
     needed = abs(float(e.torque[k, j]))

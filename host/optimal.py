@@ -28,8 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from host.energy import WindowEnergy, analyzer_window_s, hold_power, window_energy
-from host.errors import PlanningError, TrajectoryError
+from host.energy import WindowEnergy, analyzer_window_s, checked_from_path, hold_power, window_energy
+from host.errors import MotionInfeasibleError, PlanningError, TrajectoryError
 from host.grid import Grid
 from host.planning import plan
 from host.timing import SmoothPath, TimeScaling, optimal_timing
@@ -41,6 +41,7 @@ __all__ = ["Candidate", "OptimalMotion", "energy_window_s", "optimal_motion"]
 GRID_METHODS = ("exact", "paper", "equal-time", "linear")
 SCREEN_STATIONS = 24  # speed-profile intervals when ranking candidates (energies within ~0.1%)
 FINAL_STATIONS = 60
+PLANNED_SPREAD = 0.03  # candidates costing more than this above the cheapest, as planned, are not timed
 ROUNDING = 0.75  # candidates are rounded by from_path for this fraction of the acceleration limit
 ROUNDINGS = (1.0, 0.55)  # the refinement's other roundings
 
@@ -94,7 +95,7 @@ class OptimalMotion:
     straight line as ``armhost run`` times it and ``linear_optimal_j`` timed optimally, both over
     the same window; ``candidates``: every candidate's figures; ``timings_ms``: planning steps
     (``plan`` the grid searches, ``screen`` the coarse timings, ``timing`` the fine ones,
-    ``refine`` the joint refinement, ``total``)."""
+    ``refine`` the joint refinement, ``total``); ``newton_steps``: of every timing solved."""
 
     trajectory: Trajectory
     chosen: str
@@ -105,6 +106,7 @@ class OptimalMotion:
     linear_optimal_j: float
     candidates: tuple[Candidate, ...]
     timings_ms: dict[str, float] = field(default_factory=dict)
+    newton_steps: int = 0
 
     @property
     def saving_pct(self) -> float:
@@ -123,6 +125,7 @@ class OptimalMotion:
             "saving_pct": self.saving_pct,
             "candidates": [c.to_json() for c in self.candidates],
             "timings_ms": dict(self.timings_ms),
+            "newton_steps": self.newton_steps,
         }
 
 
@@ -282,21 +285,47 @@ def optimal_motion(
     supply_quiescent = robot.actuator.supply_v * robot.actuator.quiescent_a
     hold_copper = hold_power(robot, np.radians(grid.degrees_of(np.array([goal]))[0])) - supply_quiescent
 
+    steps = [0]  # Newton steps of every timing, for the record
+
     def timed(trace: np.ndarray, stations: int, rounds: int) -> TimeScaling:
-        return _time(
+        result = _time(
             robot, trace, acceleration_limit=acceleration_limit, deadline_s=deadline, window_s=window,
             stations=stations, rounds=rounds, clock=clock,
         )  # fmt: skip
+        steps[0] += result.newton_steps
+        return result
 
     t0 = clock()
+    planned = {
+        id(t): window_energy(robot, t.project, window).supply_j
+        for t in traces
+        if t.project is not None and t.project.duration_s <= deadline + 1e-9
+    }
+    cheapest = min(planned.values(), default=math.inf)
+    infeasible: MotionInfeasibleError | None = None
     for t in traces:
+        if t is not linear and planned.get(id(t), 0.0) > (1 + PLANNED_SPREAD) * cheapest:
+            excess = 100 * (planned[id(t)] / cheapest - 1)
+            t.note = f"not timed: as planned it costs {excess:.1f}% more than the cheapest candidate"
+            continue
         try:
             t.screened = timed(t.trace, SCREEN_STATIONS, 1)
+        except MotionInfeasibleError as exc:
+            t.note, infeasible = str(exc), exc
         except TrajectoryError as exc:
             t.note = str(exc)
     timings["screen"] = (clock() - t0) * 1e3
     ranked = sorted((t for t in traces if t.screened is not None), key=lambda t: t.screened.energy.supply_j)  # type: ignore[union-attr]
     if not ranked:
+        if infeasible is not None:
+            raise infeasible
+        if linear.path_deg is not None:  # the straight line as planned may be beyond the actuators
+            checked_from_path(
+                robot,
+                np.radians(linear.path_deg),
+                velocity_limit=robot.limits.velocity_rad_s,
+                acceleration_limit=acceleration_limit,
+            )
         raise TrajectoryError(
             f"deadline: no candidate path arrives by {deadline:.3f} s (the straight line: {linear.note})"
         )
@@ -346,7 +375,16 @@ def optimal_motion(
     candidates = tuple(_summary(robot, t, window, deadline) for t in traces)
     timings["total"] = (clock() - began) * 1e3
     return OptimalMotion(
-        result.trajectory, chosen, result.energy, window, deadline, baseline, floor, candidates, timings
+        result.trajectory,
+        chosen,
+        result.energy,
+        window,
+        deadline,
+        baseline,
+        floor,
+        candidates,
+        timings,
+        steps[0],
     )
 
 

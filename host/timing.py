@@ -42,6 +42,7 @@ import numpy as np
 from host.energy import (
     WindowEnergy,
     analyzer_window_s,
+    check_motion,
     check_trajectory,
     electrical,
     friction,
@@ -594,7 +595,7 @@ def optimal_timing(
 
     ``stations``: intervals of the speed profile along the path; ``rounds``: convex solves at
     most, each with the friction at the last solution's speeds and the hold term majorised there
-    (they stop once the energy changes by less than 0.1 µJ); ``tolerance_j``: the barrier method's
+    (they stop once the energy changes by less than 1 µJ); ``tolerance_j``: the barrier method's
     duality gap at the end of each solve, J; ``jerk_s``: the box filter that
     brings the acceleration to zero at both ends and smooths its steps; ``margin``: the fraction of
     the limits kept in reserve for that filter (the limits are checked on the samples; should the
@@ -614,6 +615,9 @@ def optimal_timing(
     jerk_samples = max(1, round(jerk_s * rate_hz))
     t_max = deadline_s - (jerk_samples + 2) / rate_hz  # the filter lengthens the motion
     st = _stations(robot, path, stations)
+    poses = path.evaluate(st.s)[0]
+    still = np.zeros_like(poses)
+    check_motion(robot, poses, still, still, np.full(len(poses), math.nan))  # can it even hold the poses?
     a = robot.actuator
     hold_copper = hold_power(robot, path.goal) - a.supply_v * a.quiescent_a
     slowdown = 1.0  # > 1 where the bridge's duty limit needs a slower motion than the limits allow
@@ -644,7 +648,7 @@ def optimal_timing(
             steps += used
             solves += 1
             value = problem.energy(b) - hold_copper * problem.time(b) - float(problem.penalty @ b)
-            if abs(previous - value) < 1e-7:
+            if abs(previous - value) < 1e-6:  # 1 µJ
                 break
             previous = value
             t_start = t_end  # the next round starts from this solution, already on the central path

@@ -4,6 +4,7 @@ predictions measured on the rig's power analyzer."""
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
@@ -12,6 +13,7 @@ import pytest
 from rig_energy import measured_energy
 
 from host.energy import check_trajectory
+from host.errors import MotionInfeasibleError
 from host.grid import Grid
 from host.optimal import OptimalMotion, energy_window_s, optimal_motion
 from host.powermap import power_map
@@ -120,3 +122,23 @@ def test_the_rig_measures_what_the_model_predicts(
 ) -> None:
     m = motion(robot, grid_1deg, costs, start, goal)
     assert m.energy.supply_j == pytest.approx(measured_energy(robot, m.trajectory, m.window_s), rel=0.01)
+
+
+def test_an_arm_too_heavy_for_its_motors_is_refused_with_the_figure(robot: Robot, grid_1deg: Grid) -> None:
+    heavy = dataclasses.replace(robot, m1=0.15, m2=0.15)
+    with pytest.raises(
+        MotionInfeasibleError, match=r"θ1 needs 0\.397 N·m, the actuator gives at most 0\.168"
+    ):
+        motion(heavy, grid_1deg, power_map(heavy, grid_1deg), (0, 0), (90, 0))
+
+
+def test_an_acceleration_limit_beyond_the_motors(robot: Robot, grid_1deg: Grid, costs: np.ndarray) -> None:
+    """At 1e9 rad/s² the straight line as planned (the default deadline, 0.75 s) needs a duty far
+    beyond the bridge: refused, naming the joint and the largest acceleration limit the path allows.
+    Given time, the same limit yields a motion the motors can drive."""
+    start, goal = grid_1deg.index_of((0, 0), "start"), grid_1deg.index_of((90, 0), "goal")
+    with pytest.raises(MotionInfeasibleError, match=r"θ1 needs a duty of .*largest acceleration limit"):
+        optimal_motion(robot, grid_1deg, costs, start, goal, acceleration_limit=1e9)
+    m = optimal_motion(robot, grid_1deg, costs, start, goal, acceleration_limit=1e9, deadline_s=1.01)
+    check_trajectory(robot, m.trajectory)
+    assert m.energy.supply_j <= m.linear_optimal_j
