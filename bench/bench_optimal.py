@@ -114,7 +114,8 @@ def collocation(
 
 
 def import_s(code: str, repeat: int = 3) -> float:
-    """Median wall time (s) of a fresh interpreter running ``code``, less one that does nothing."""
+    """Median wall time (s) of a fresh interpreter running ``code``, less one that does nothing
+    (Python's own start, ~0.1 s here, is not counted)."""
 
     def run(source: str) -> float:
         t0 = time.perf_counter()
@@ -154,6 +155,13 @@ def main() -> None:
         traj, wall = collocation(robot, *endpoints, guess, duration_s=duration, acceleration_limit=amax)
         rows.append((f"CasADi + IPOPT, {label}", wall, window_energy(robot, traj, window).supply_j))
     ours_import = import_s("import host.optimal")
+    cold = import_s(
+        "from protocol.robot import load_robot; from host.grid import Grid; "
+        "from host.powermap import power_map; from host.optimal import optimal_motion; "
+        "r = load_robot(); g = Grid.for_robot(r); "
+        f"optimal_motion(r, g, power_map(r, g), g.index_of({s_deg}, 's'), g.index_of({g_deg}, 'g'), "
+        f"acceleration_limit={amax})"
+    )
     anchor_import = import_s(
         "import casadi as ca; x = ca.SX.sym('x'); "
         "ca.nlpsol('s', 'ipopt', {'x': x, 'f': x**2}, {'print_time': False, 'ipopt.print_level': 0})"
@@ -170,8 +178,11 @@ def main() -> None:
         f"imports in a fresh interpreter: ours {ours_import * 1e3:.0f} ms, "
         f"CasADi + IPOPT {anchor_import * 1e3:.0f} ms"
     )
+    print(
+        f"cold start (a fresh interpreter: imports, robot file, power map, optimal motion): {cold * 1e3:.0f} ms"
+    )
     steps = ", ".join(f"{k} {v:.0f} ms" for k, v in motion.timings_ms.items())
-    print(f"ours: median of {args.repeat} runs; the last: {steps}")
+    print(f"ours: median of {args.repeat} runs; the last: {steps}; {motion.newton_steps} Newton steps")
 
 
 if __name__ == "__main__":

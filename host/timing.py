@@ -3,30 +3,35 @@
 A path is a smooth curve ``q(s)`` of the arm joints (θ1, θ2) — :class:`SmoothPath`, a natural cubic
 spline through a trace such as the FIR-smoothed trajectory of a grid path (whose corners are
 rounded; the raw polyline's corners would force a stop). Along it the motion is a speed profile
-ṡ(s); with ``b = ṡ²`` and ``s̈ = ½ db/ds`` the joint velocities ``q'·√b`` and accelerations
-``q'·s̈ + q''·b`` are linear in ``b`` (velocity, acceleration limits become linear constraints), the
-torques ``τ = m·s̈ + c·b + g + friction`` are affine in ``b`` (:func:`host.energy.path_terms`), and
-the energy of the motion is convex in ``b`` (Verscheure et al., "Time-optimal path tracking for
-robots: a convex optimization approach", IEEE TAC 2009, whose formulation this follows):
+ṡ(s); with ``b = ṡ²`` and ``s̈ = ½ db/ds`` (Verscheure et al., "Time-optimal path tracking for
+robots: a convex optimization approach", IEEE TAC 2009) the joint velocities ``q'·√b`` and
+accelerations ``q'·s̈ + q''·b`` are linear in ``b`` — the velocity and acceleration limits are linear
+constraints — and the torques ``τ = m·s̈ + c·b + g + friction`` are affine in it
+(:func:`host.energy.path_terms`). On N intervals (s̈ constant in each, stations denser towards the
+ends, where the motion ramps up from rest) the energy the supply pays for the motion is convex in
+``b``:
 
-- copper loss ``∫ R i² dt = Σ R i² Δt`` with ``Δt = 2Δs / (√b_k + √b_{k+1})``: a quadratic over a
-  concave function, a rotated second-order cone per interval;
-- shaft work ``∫ ke·N·ω·i dt = Σ (ke/kt)·|q'|·Δs·(D/η − B·η)``: linear, with the torque split into
-  its driving part D and its back-driven part B (both ≥ 0, ``D − B = sgn(q')·τ``). Both parts cost
-  copper and the driving part costs more work, so at the optimum one of them is zero: the split is
-  the gearbox law of :mod:`host.energy`, exactly, without a sign variable;
+- copper loss ``Σ R i² Δt`` with ``Δt = 2Δs / (√b_k + √b_{k+1})``: a convex function of τ over a
+  concave one of b;
+- shaft work ``Σ ke·N·ω·i Δt = Σ (ke/kt)·|q'|·Δs·τ/η_eff``: linear in τ on either side of zero,
+  η_eff being η while the motor drives (τ·ω > 0) and 1/η when the load back-drives it, a convex
+  kink; copper weighs ``1/η²`` driving and ``η²`` back-driven. The kink at τ = 0 is smoothed over
+  δ = 0.2 mN·m, which keeps both terms convex and twice differentiable (the energy that is
+  reported is the exact model's, :func:`host.energy.window_energy`, on the sampled trajectory);
 - the board's draw is paid over the whole window whatever the motion does, and holding at the goal
   costs its copper loss ``P_hc``: so the objective is ``E_motion − P_hc·T`` (the window's energy
-  less a constant). ``−P_hc·T`` is concave in ``b``; it is replaced by its tangent at the last
-  solution, which lies above it (T is convex), so each solve can only lower the true objective
-  (a majorise-minimise iteration), repeated until it settles.
+  less a constant). ``−P_hc·T`` is concave; it is replaced by its tangent at the last solution,
+  which lies above it (T is convex in b), so each round can only lower the true objective (a
+  majorise-minimise iteration), repeated until the energy settles. Friction is updated to the last
+  solution's speeds in the same rounds.
 
-Friction (evaluated at the last solution's speed) and, if the duty limit is reached, the back-EMF
-term of the duty (a tangent of √b that lies above it, so the constraint is conservative) are
-updated in the same iteration. Each convex problem is a second-order cone programme solved by
-Clarabel (an interior-point conic solver). The result's profile (constant s̈ per interval) is
-sampled at the trajectory's rate, its speed passed through a short box filter (so that it starts
-and ends with zero acceleration and its torques never jump) and the limits are checked on the
+Each round is solved by a log-barrier Newton method (Boyd & Vandenberghe, *Convex Optimization*,
+§11.3) on the N − 1 unknowns b_1..b_{N−1}: every term couples neighbouring stations only, so the
+Hessians are tridiagonal, and the deadline ``T(b) ≤ T_max``, where it binds, is an equality whose
+multiplier is solved for with b (a rank-one term): each Newton step costs O(N). The bridge's duty
+limit, should the result exceed it, slows the whole motion (speed and acceleration limits) until it
+holds. The profile is sampled at the trajectory's rate, its speed passed through a short box
+filter (so that it starts and ends with zero acceleration), and the limits are checked on the
 samples, as :func:`host.trajectory.from_path` checks its own.
 """
 
@@ -281,6 +286,20 @@ class _PhasePlane:
         rp = np.where(rk == 0, 0.0, rp)
         rq = np.where(rk + 1 == n, 0.0, rq)
         self.rows = _Rows(rk, rp, rq, np.concatenate(rows_h))
+        self._pp, self._qq, self._pq = rp * rp, rq * rq, rp * rq
+        rho, d2 = self.rho, self.delta**2
+        self._const = {  # the products _derivatives needs, fixed for this programme
+            "d_w1": 2 * rho * self.sigma * self.w_mean,
+            "d_w2": rho * self.sigma * self.w_half,
+            "dd_w1": 2 * rho * self.w_mean,
+            "dd_w2": rho * self.w_half,
+            "d_l1": self.kappa * self.sigma * self.a1,
+            "d_l2": self.kappa * self.sigma * self.a2,
+            "dd_l": self.kappa * self.a2 * d2,
+            "aa": self.alpha * self.alpha,
+            "bb": self.beta * self.beta,
+            "ab": self.alpha * self.beta,
+        }
         self.fastest_s = math.inf
 
     # --- the objective ----------------------------------------------------------------------------
@@ -312,35 +331,39 @@ class _PhasePlane:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Gradient and tridiagonal Hessian (diag, off) over all N + 1 stations of the energy (with
         the linear penalty) and of the duration T."""
+        c = self._const
         ds = self.ds
-        tau = self._torques(b)
-        x = self.sigma * tau
-        root = np.sqrt(b)
-        u = root[:-1] + root[1:]
-        dt = 2 * ds / u
-        hyp = np.sqrt(x * x + self.delta**2)
-        each = self.w_mean * x * x + self.w_half * x * hyp
+        x = self.sigma * self._torques(b)
+        xx = x * x
+        hyp2 = xx + self.delta**2
+        hyp = np.sqrt(hyp2)
+        inv_hyp = 1 / hyp
+        inv_hyp3 = inv_hyp / hyp2
+        each = self.w_mean * xx + self.w_half * x * hyp
         copper = self.rho * (each[0] + each[1])
-        d_w = (
-            self.rho * self.sigma * (2 * self.w_mean * x + self.w_half * (hyp + x * x / hyp))
-        )  # ∂copper/∂τ_j
-        dd_w = self.rho * (2 * self.w_mean + self.w_half * (2 * x**3 + 3 * x * self.delta**2) / hyp**3)
-        d_l = self.kappa * self.sigma * (self.a1 + self.a2 * x / hyp)
-        dd_l = self.kappa * self.a2 * self.delta**2 / hyp**3
+        d_w = c["d_w1"] * x + c["d_w2"] * (hyp + xx * inv_hyp)  # ∂copper/∂τ_j
+        dd_w = c["dd_w1"] + c["dd_w2"] * x * (2 * xx + 3 * self.delta**2) * inv_hyp3
+        d_l = c["d_l1"] + c["d_l2"] * x * inv_hyp
+        dd_l = c["dd_l"] * inv_hyp3
         # derivatives of Δt = 2Δs/(√b_k + √b_{k+1}); at a station at rest (b = 0, an end) they are
         # not needed (that b is not a variable) and set to 0
-        r0 = np.where(root[:-1] > 0, root[:-1], np.inf)
-        r1 = np.where(root[1:] > 0, root[1:], np.inf)
-        dt0, dt1 = -ds / (u * u * r0), -ds / (u * u * r1)
-        dt00 = ds * (1 / (u**3 * r0**2) + 0.5 / (u**2 * r0**3))
-        dt11 = ds * (1 / (u**3 * r1**2) + 0.5 / (u**2 * r1**3))
-        dt01 = ds / (u**3 * r0 * r1)
+        root = np.sqrt(b)
+        inv_r = np.divide(1.0, root, out=np.zeros_like(root), where=root > 0)
+        i0, i1 = inv_r[:-1], inv_r[1:]
+        inv_u = 1 / (root[:-1] + root[1:])
+        dt = 2 * ds * inv_u
+        ds_u2 = ds * inv_u * inv_u
+        ds_u3 = ds_u2 * inv_u
+        dt0, dt1 = -ds_u2 * i0, -ds_u2 * i1
+        dt00 = ds_u3 * i0 * i0 + 0.5 * ds_u2 * i0 * i0 * i0
+        dt11 = ds_u3 * i1 * i1 + 0.5 * ds_u2 * i1 * i1 * i1
+        dt01 = ds_u3 * i0 * i1
         al, be = self.alpha, self.beta
         wa2, wb2 = d_w * al, d_w * be
         wa, wb = wa2[0] + wa2[1], wb2[0] + wb2[1]
         la, lb = d_l * al, d_l * be
         curv = dt * dd_w + dd_l
-        caa, cbb, cab = curv * al * al, curv * be * be, curv * al * be
+        caa, cbb, cab = curv * c["aa"], curv * c["bb"], curv * c["ab"]
         g0 = dt0 * copper + dt * wa + la[0] + la[1]
         g1 = dt1 * copper + dt * wb + lb[0] + lb[1]
         h00 = dt00 * copper + 2 * dt0 * wa + caa[0] + caa[1]
@@ -356,8 +379,8 @@ class _PhasePlane:
         inv = 1 / slack
         inv2 = inv * inv
         grad = np.bincount(rows.k, rows.p * inv, n) + np.bincount(rows.k + 1, rows.q * inv, n)
-        diag = np.bincount(rows.k, rows.p**2 * inv2, n) + np.bincount(rows.k + 1, rows.q**2 * inv2, n)
-        off = np.bincount(rows.k, rows.p * rows.q * inv2, n - 1)
+        diag = np.bincount(rows.k, self._pp * inv2, n) + np.bincount(rows.k + 1, self._qq * inv2, n)
+        off = np.bincount(rows.k, self._pq * inv2, n - 1)
         return -float(np.sum(np.log(slack))), grad, diag, off
 
     def _feasible(self, b: np.ndarray) -> bool:
