@@ -178,9 +178,7 @@ def main() -> None:
         f"imports in a fresh interpreter: ours {ours_import * 1e3:.0f} ms, "
         f"CasADi + IPOPT {anchor_import * 1e3:.0f} ms"
     )
-    print(
-        f"cold start (a fresh interpreter: imports, robot file, power map, optimal motion): {cold * 1e3:.0f} ms"
-    )
+    print(f"cold start, fresh interpreter (imports, robot, power map, optimal motion): {cold * 1e3:.0f} ms")
     steps = ", ".join(f"{k} {v:.0f} ms" for k, v in motion.timings_ms.items())
     print(f"ours: median of {args.repeat} runs; the last: {steps}; {motion.newton_steps} Newton steps")
 
