@@ -157,7 +157,17 @@ class _Stations:
     within: tuple[tuple[float, np.ndarray, np.ndarray], ...]  # (u, q', q'') at s_k + u·Δs, (N, 2)
 
 
-CHECKED_AT = (0.0, 0.25, 0.5, 0.75, 1.0)  # fractions of each interval where the limits are imposed
+CHECKED_AT = (
+    0.0,
+    0.125,
+    0.25,
+    0.375,
+    0.5,
+    0.625,
+    0.75,
+    0.875,
+    1.0,
+)  # fractions of each interval where the limits are imposed
 
 
 ENDS_WEIGHT = 0.5  # share of the stations spaced as Chebyshev points (dense at the ends) vs evenly
@@ -400,30 +410,25 @@ class _PhasePlane:
         them and, where it can, inside the deadline; its duration is kept as ``fastest_s``."""
         n, rows = self.n, self.rows
         by_k = [np.flatnonzero(rows.k == k) for k in range(n)]
-        alone = (rows.q == 0) & (rows.p > 0)  # bounds on one station: b_k ≤ h / p
-        ceiling = np.full(n + 1, np.inf)
-        np.minimum.at(ceiling, rows.k[alone], rows.h[alone] / rows.p[alone])
+        # a ceiling per station: the speed at which the motion can go on at a constant ṡ through
+        # both intervals around it (then neither pass below can get stuck)
+        steady = (rows.p + rows.q > 0) & (rows.h > 0)
+        constant = np.full(n, np.inf)
+        np.minimum.at(constant, rows.k[steady], rows.h[steady] / (rows.p + rows.q)[steady])
+        ceiling = np.minimum(np.concatenate([[np.inf], constant]), np.concatenate([constant, [np.inf]]))
         forward = np.zeros(n + 1)
         for k in range(n - 1):
             r = by_k[k]
             q, up = rows.q[r], rows.q[r] > 0
-            for _ in range(40):  # too fast at k to get through interval k at all: slow down at k
-                rest = rows.h[r] - rows.p[r] * forward[k]
-                bound = float(np.min(rest[up] / q[up])) if np.any(up) else np.inf
-                if bound > 0 or forward[k] == 0:
-                    break
-                forward[k] *= 0.5
+            rest = rows.h[r] - rows.p[r] * forward[k]
+            bound = float(np.min(rest[up] / q[up])) if np.any(up) else np.inf
             forward[k + 1] = max(0.0, min(bound, ceiling[k + 1]))
         backward = np.zeros(n + 1)
         for k in range(n - 1, 0, -1):
             r = by_k[k]
             p, up = rows.p[r], rows.p[r] > 0
-            for _ in range(40):
-                rest = rows.h[r] - rows.q[r] * backward[k + 1]
-                bound = float(np.min(rest[up] / p[up])) if np.any(up) else np.inf
-                if bound > 0 or backward[k + 1] == 0:
-                    break
-                backward[k + 1] *= 0.5
+            rest = rows.h[r] - rows.q[r] * backward[k + 1]
+            bound = float(np.min(rest[up] / p[up])) if np.any(up) else np.inf
             backward[k] = max(0.0, min(bound, ceiling[k]))
         fastest = np.minimum(forward, backward)
         fastest[0] = fastest[-1] = 0.0
