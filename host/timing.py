@@ -157,17 +157,10 @@ class _Stations:
     within: tuple[tuple[float, np.ndarray, np.ndarray], ...]  # (u, q', q'') at s_k + u·Δs, (N, 2)
 
 
-CHECKED_AT = (
-    0.0,
-    0.125,
-    0.25,
-    0.375,
-    0.5,
-    0.625,
-    0.75,
-    0.875,
-    1.0,
-)  # fractions of each interval where the limits are imposed
+# Fractions of each interval where the limits are imposed: all nine in the END_INTERVALS intervals
+# next to either end (where a path's curvature changes fastest), every other one elsewhere.
+CHECKED_AT = tuple(k / 8 for k in range(9))
+END_INTERVALS = 4
 
 
 ENDS_WEIGHT = 0.5  # share of the stations spaced as Chebyshev points (dense at the ends) vs evenly
@@ -280,17 +273,25 @@ class _PhasePlane:
 
         inner = np.arange(1, n)
         add(inner, -np.ones(n - 1), np.zeros(n - 1), np.zeros(n - 1))  # b > 0
+        ends = (k < END_INTERVALS) | (k >= n - END_INTERVALS)
         for u, dq, ddq in st.within:
             # b(u) = (1 − u)·b_k + u·b_{k+1} ≤ (v / |q'|)², and
-            # ±(q'·(b_{k+1} − b_k)/(2Δs) + q''·b(u)) ≤ a_max, at s_k + u·Δs
-            speed = np.max(np.abs(dq), axis=1)
+            # ±(q'·(b_{k+1} − b_k)/(2Δs) + q''·b(u)) ≤ a_max, at s_k + u·Δs: at every point in the
+            # intervals next to the ends, at every other one elsewhere
+            at = np.flatnonzero(ends if round(u * 8) % 2 else np.ones(n, dtype=bool))
+            speed = np.max(np.abs(dq[at]), axis=1)
             if u < 1.0:
-                add(k, np.full(n, 1.0 - u), np.full(n, u), vmax**2 / np.maximum(speed, MOVING) ** 2)
+                add(
+                    at,
+                    np.full(len(at), 1.0 - u),
+                    np.full(len(at), u),
+                    vmax**2 / np.maximum(speed, MOVING) ** 2,
+                )
             for j in range(2):
                 for sign in (1.0, -1.0):
-                    p = sign * (-dq[:, j] / (2 * ds) + (1.0 - u) * ddq[:, j])
-                    q = sign * (dq[:, j] / (2 * ds) + u * ddq[:, j])
-                    add(k, p, q, np.full(n, amax))
+                    p = sign * (-dq[at, j] / (2 * ds[at]) + (1.0 - u) * ddq[at, j])
+                    q = sign * (dq[at, j] / (2 * ds[at]) + u * ddq[at, j])
+                    add(at, p, q, np.full(len(at), amax))
         rk, rp, rq = np.concatenate(rows_k), np.concatenate(rows_p), np.concatenate(rows_q)
         # a coefficient on a fixed end station (b_0, b_N) is dropped: those b are 0
         rp = np.where(rk == 0, 0.0, rp)
