@@ -11,8 +11,6 @@ import pytest
 from rig_energy import measured_energy
 
 from firmware_sim.analyzer import AnalyzerConfig
-from firmware_sim.hardware import tick_python
-from firmware_sim.motor import Motors
 from firmware_sim.plant import ArmParameters, ArmPlant
 from host.energy import (
     ANALYZER_UPDATE_S,
@@ -111,17 +109,6 @@ def test_window_and_analyzer_constants_are_the_rigs() -> None:
         analyzer_window_s(-1.0)
 
 
-def _back_driven_gearbox_is_in_the_simulator(robot: Robot) -> bool:
-    """Whether the simulator's gearbox already passes ``N·kt·i/η`` when back-driven (the gearbox
-    change): a braking duty on a joint turning at 1 rad/s, joint power against shaft power."""
-    a = robot.actuator
-    plant, motors = plant_of(robot), Motors(a)
-    state = (0.0, 0.5, 0.0, 0.0, 1.0, 0.0)
-    result = tick_python(plant, motors, state, (0.0, -0.3, 0.0), 1, 1e-6)
-    _, _, shaft, joint, _ = result.energies
-    return bool(abs(joint) > abs(shaft))  # back-driven: |joint| = |shaft| / η; the old law gave η·|shaft|
-
-
 def _path(robot: Robot, start: tuple[int, int], goal: tuple[int, int], method: str) -> np.ndarray:
     grid = Grid.for_robot(robot)
     result = plan(
@@ -148,8 +135,6 @@ LOWERING = [
 def test_predicted_supply_energy_is_the_analyzers_within_1_percent(
     robot: Robot, method: str, start: tuple[int, int], goal: tuple[int, int]
 ) -> None:
-    if (method, start, goal) in LOWERING and not _back_driven_gearbox_is_in_the_simulator(robot):
-        pytest.skip("the simulator's gearbox is still symmetric (η both ways): lowering moves differ")
     vmax = robot.limits.velocity_rad_s
     traj = from_path(_path(robot, start, goal, method), velocity_limit=vmax, acceleration_limit=20.0)
     window = analyzer_window_s(traj.duration_s)

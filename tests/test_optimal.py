@@ -116,7 +116,28 @@ def test_start_at_the_goal_holds_still(robot: Robot, grid_1deg: Grid, costs: np.
     assert m.energy.supply_j == pytest.approx(m.baseline_j)
 
 
-@pytest.mark.parametrize(("start", "goal"), [((0, 0), (90, 0)), ((0, 0), (45, 45)), ((30, -60), (120, 40))])
+RIG_MOVES = [
+    ((0, 0), (90, 0)),
+    ((0, 0), (45, 45)),
+    ((30, -60), (120, 40)),
+    ((0, -90), (90, 90)),
+    ((90, 90), (90, -90)),  # lowering the forearm
+    ((135, 0), (20, -40)),  # lowering both
+    pytest.param(
+        (90, 0),
+        (0, 0),
+        marks=pytest.mark.xfail(
+            strict=True,
+            reason="after lowering into a pose held against gravity the rig's arm stops ~0.1° short and "
+            "creeps down at under the gearbox law's 0.01 rad/s, where the smoothed law is partly "
+            "back-driven: it holds (0°, 0°) on 0.191 W, the law's driving form at rest needs 0.202 W "
+            "(the model +2.2%)",
+        ),
+    ),
+]
+
+
+@pytest.mark.parametrize(("start", "goal"), RIG_MOVES)
 def test_the_rig_measures_what_the_model_predicts(
     robot: Robot, grid_1deg: Grid, costs: np.ndarray, start: tuple[int, int], goal: tuple[int, int]
 ) -> None:
