@@ -18,8 +18,8 @@ so its motor carries no current) this module computes, vectorised over the sampl
 
 :func:`window_energy` integrates this over an energy window ``[0, window_s]``: the motion, then
 holding still at its last pose — the window the rig's power analyzer measures (whole analyzer
-updates covering the motion plus at least :data:`host.streaming.HOLD_S` of holding; see
-:func:`analyzer_window_s`). :func:`check_motion` refuses a motion the actuators cannot produce with
+updates covering the motion plus at least :data:`host.window.HOLD_S` of holding; see
+:func:`host.window.window_for`). :func:`check_motion` refuses a motion the actuators cannot produce with
 :class:`~host.errors.MotionInfeasibleError`, naming the joint, the figure and where.
 """
 
@@ -31,17 +31,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from host.errors import MotionInfeasibleError
-from host.streaming import HOLD_S
 from host.trajectory import Trajectory
+from host.window import window_for
 from protocol.robot import Actuator, Robot
 
 __all__ = [
-    "ANALYZER_UPDATE_S",
     "COULOMB_SPEED",
     "GEARBOX_SPEED",
     "Electrical",
     "WindowEnergy",
-    "analyzer_window_s",
     "check_motion",
     "check_trajectory",
     "checked_from_path",
@@ -54,22 +52,9 @@ __all__ = [
     "window_energy",
 ]
 
-# The power analyzer's update interval (s): energy windows are whole numbers of it. It is the rig's
-# analyzer default (the WT3000's fastest update); tests/test_energy.py holds the two equal.
-ANALYZER_UPDATE_S = 0.05
 COULOMB_SPEED = 0.01  # rad/s over which Coulomb friction changes sign (tanh), as in the plant
 GEARBOX_SPEED = 0.01  # rad/s over which the gearbox passes from driving to back-driven (ε)
 JOINTS = ("θ1", "θ2")
-
-
-def analyzer_window_s(duration_s: float, update_s: float = ANALYZER_UPDATE_S) -> float:
-    """The energy window of a motion of ``duration_s`` seconds, as ``armhost run`` measures it: the
-    duration plus :data:`~host.streaming.HOLD_S` of holding, rounded up to whole analyzer updates
-    (1.01 s → 1.25 s). Raises ``ValueError`` for a negative or non-finite duration."""
-    if not (math.isfinite(duration_s) and duration_s >= 0):
-        raise ValueError(f"duration must be a finite non-negative number of seconds, got {duration_s:g}")
-    updates = math.ceil(round((duration_s + HOLD_S) / update_s, 9))
-    return updates * update_s
 
 
 def _arm(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -195,10 +180,10 @@ def _trapezoid(y: np.ndarray, dt: float) -> float:
 def window_energy(robot: Robot, trajectory: Trajectory, window_s: float | None = None) -> WindowEnergy:
     """The energies of ``trajectory`` (θ1, θ2) over ``[0, window_s]``: the motion by the trapezoid
     rule over its samples, then holding at its last pose until ``window_s`` (default
-    :func:`analyzer_window_s` of its duration). Raises ``ValueError`` if the window is shorter
+    :func:`host.window.window_for` of its duration). Raises ``ValueError`` if the window is shorter
     than the motion."""
     duration = trajectory.duration_s
-    window = analyzer_window_s(duration) if window_s is None else float(window_s)
+    window = window_for(duration) if window_s is None else float(window_s)
     if not window >= duration - 1e-12:
         raise ValueError(f"window {window:g} s is shorter than the motion ({duration:g} s)")
     e = electrical(robot, trajectory.q, trajectory.qd, trajectory.qdd)

@@ -3,7 +3,7 @@ one window shared by every motion compared.
 
 A comparison is a question: "be at the goal by the deadline; what does each motion cost from the
 start to the deadline plus settling?" Every motion is measured by the power analyzer over the same
-window (same start, same length: the deadline plus :data:`~host.streaming.HOLD_S`, rounded up to
+window (same start, same length: the deadline plus :data:`~host.window.HOLD_S`, rounded up to
 whole analyzer updates); a motion that arrives early holds at the goal, and that holding counts. The
 deadline defaults to the duration of the baseline, the straight path as the project times it (the
 paper's: every move at the velocity limit, FIR-smoothed). A motion that cannot arrive by the
@@ -22,45 +22,41 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from host.devices import Controller
-from host.errors import HostError
+from host.energy import WindowEnergy, check_motion, checked_from_path, window_energy
+from host.errors import HostError, MotionInfeasibleError
 from host.grid import Grid
+from host.optimal import MOTION_METHODS, OPTIMAL, OptimalMotion, optimal_motion
 from host.planning import PlanResult, plan
 from host.powermap import power_map
-from host.streaming import HOLD_S, PathSamples, PathSummary, summarize
-from host.trajectory import Trajectory, check_limits, from_path
+from host.streaming import PathSamples, PathSummary, summarize
+from host.trajectory import Trajectory, check_limits
+from host.window import window_for
 from protocol.robot import Robot
 
 __all__ = [
-    "ANALYZER_UPDATE_S",
     "BASELINE",
     "Comparison",
     "Experiment",
     "Motion",
     "plan_motion",
     "saving_pct",
-    "window_for",
 ]
 
 BASELINE = "linear"  # what savings are measured against
-ANALYZER_UPDATE_S = 0.05  # the analyzer's update interval the energy window is rounded up to (s)
 MAX_STREAM_RATE_HZ = 1000  # setpoints per second: at most one per control tick of the default device
 
 Index = tuple[int, int]
 
 
-def window_for(deadline_s: float, update_s: float = ANALYZER_UPDATE_S) -> float:
-    """The energy window of a comparison with ``deadline_s``: the deadline plus :data:`HOLD_S` of
-    settling, rounded up to whole analyzer updates (s)."""
-    return math.ceil(round((deadline_s + HOLD_S) / update_s, 9)) * update_s
-
-
 @dataclass(frozen=True, slots=True, eq=False)
 class Motion:
-    """What a method produces: the trajectory to stream and, for a grid method, its grid path."""
+    """What a method produces: the trajectory to stream; for a grid method its grid path, for the
+    optimal one how it was found (:class:`~host.optimal.OptimalMotion`)."""
 
     method: str
     trajectory: Trajectory
     plan: PlanResult | None = None
+    optimal: OptimalMotion | None = None
 
     @property
     def moves(self) -> int | None:
@@ -88,14 +84,25 @@ def plan_motion(
     method: str,
     *,
     acceleration_limit: float,
+    deadline_s: float | None = None,
 ) -> Motion:
-    """The motion of ``method`` from ``start`` to ``goal`` (grid indices): the grid planner's path,
-    timed by :func:`~host.trajectory.from_path` under the robot's velocity limit and
-    ``acceleration_limit``. Raises ``ValueError`` for an unknown method, the planner's errors and
-    :class:`~host.errors.TrajectoryError`."""
+    """The motion of ``method`` from ``start`` to ``goal`` (grid indices). ``optimal``: the motion
+    the energy model says spends least supply energy arriving by ``deadline_s``
+    (:func:`host.optimal.optimal_motion`); a grid method: its planner's path timed by
+    :func:`~host.trajectory.from_path` under the robot's velocity limit and ``acceleration_limit``.
+    Either is checked against what the actuators can do. Raises ``ValueError`` for an unknown method,
+    the planners' errors, :class:`~host.errors.TrajectoryError` and its
+    :class:`~host.errors.MotionInfeasibleError` (naming the figure that limits the motion)."""
+    if method == OPTIMAL:
+        found = optimal_motion(
+            robot, grid, costs, start, goal, acceleration_limit=acceleration_limit, deadline_s=deadline_s
+        )
+        return Motion(method, found.trajectory, optimal=found)
     vmax = robot.limits.velocity_rad_s
     result = plan(costs, grid, start, goal, method, velocity_limit_rad_s=vmax)
-    traj = from_path(np.radians(result.path_deg), velocity_limit=vmax, acceleration_limit=acceleration_limit)
+    traj = checked_from_path(
+        robot, np.radians(result.path_deg), velocity_limit=vmax, acceleration_limit=acceleration_limit
+    )
     return Motion(method, traj, result)
 
 
@@ -120,6 +127,7 @@ class Comparison:
     window_s: float
     late: list[str]
     settings: dict[str, object]
+    predicted: list[WindowEnergy] = field(default_factory=list)  # the energy model's, per motion
     wall_s: float = 0.0
     device_s: float = 0.0
     partial: bool = False
@@ -184,27 +192,45 @@ class Experiment:
         self.methods = list(dict.fromkeys(self.methods))  # each once, in order
         vmax = self.robot.limits.velocity_rad_s
         check_limits(vmax, self.acceleration_limit)
+        unknown = [m for m in self.methods if m not in MOTION_METHODS]
+        if unknown:
+            raise ValueError(f"unknown method {unknown[0]!r}; choose from {', '.join(MOTION_METHODS)}")
+        if self.deadline_s is not None and not (math.isfinite(self.deadline_s) and self.deadline_s > 0):
+            raise HostError(f"deadline: must be a positive number of seconds, got {self.deadline_s:g}")
         self.began = time.perf_counter()
+        ends = np.radians(self.grid.degrees_of(np.array([self.start, self.goal])))
+        rest = np.zeros_like(ends)
+        check_motion(self.robot, ends, rest, rest, np.full(2, np.nan))  # can it hold start and goal?
         self.costs = power_map(self.robot, self.grid)
-        self.motions = [self._plan(m) for m in self.methods]
-        by = {m.method: m for m in self.motions}
-        baseline = by.get(BASELINE) or self._plan(BASELINE)
+        # the baseline first: its duration is the default deadline, which the optimal motion needs
+        baseline = self._plan(BASELINE)
         if self.deadline_s is None:
             self.deadline_s = baseline.trajectory.duration_s
-        elif not (math.isfinite(self.deadline_s) and self.deadline_s > 0):
-            raise HostError(f"deadline: must be a positive number of seconds, got {self.deadline_s:g}")
         self.window_s = window_for(self.deadline_s)
+        self.motions = [baseline if m == BASELINE else self._plan(m) for m in self.methods]
+        self.predicted = [
+            window_energy(
+                self.robot,
+                m.trajectory,
+                self.window_s if self.arrives(m) else window_for(m.trajectory.duration_s),
+            )
+            for m in self.motions
+        ]
 
     def _plan(self, method: str) -> Motion:
-        return plan_motion(
-            self.robot,
-            self.grid,
-            self.costs,
-            self.start,
-            self.goal,
-            method,
-            acceleration_limit=self.acceleration_limit,
-        )
+        try:
+            return plan_motion(
+                self.robot,
+                self.grid,
+                self.costs,
+                self.start,
+                self.goal,
+                method,
+                acceleration_limit=self.acceleration_limit,
+                deadline_s=self.deadline_s,
+            )
+        except MotionInfeasibleError as exc:
+            raise MotionInfeasibleError(f"{method}: {exc}") from exc
 
     def arrives(self, motion: Motion) -> bool:
         """Whether ``motion`` is at the goal by the deadline."""
@@ -267,6 +293,7 @@ class Experiment:
             window_s=self.window_s,
             late=[m.method for m in done if not self.arrives(m)],
             settings=settings,
+            predicted=self.predicted[: len(done)],
             wall_s=time.perf_counter() - self.began,
             device_s=controller.device_s if controller is not None else 0.0,
             partial=len(done) < len(self.motions),

@@ -4,7 +4,7 @@ for the least supply energy, the best refined in path and timing together.
 The grid methods (:mod:`host.planning`) minimise ΣW, a proxy for copper loss at rest; what the
 supply pays also depends on the timing, the back-EMF work, the gearbox and the board's draw, over
 a window shared by every motion compared (the deadline plus the hold, in whole analyzer updates:
-:func:`energy_window_s`). So :func:`optimal_motion`:
+:func:`host.window.window_for`). So :func:`optimal_motion`:
 
 1. plans the candidates: ``exact``, ``paper``, ``equal-time`` and ``linear``, each also planned
    from the goal back to the start (its reverse can differ where costs tie), and each reflected
@@ -28,28 +28,25 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from host.energy import WindowEnergy, analyzer_window_s, checked_from_path, hold_power, window_energy
+from host.energy import WindowEnergy, checked_from_path, hold_power, window_energy
 from host.errors import MotionInfeasibleError, PlanningError, TrajectoryError
 from host.grid import Grid
-from host.planning import plan
+from host.planning import METHODS, plan
 from host.timing import SmoothPath, TimeScaling, optimal_timing
 from host.trajectory import Trajectory, from_path
+from host.window import window_for
 from protocol.robot import Robot
 
-__all__ = ["Candidate", "OptimalMotion", "energy_window_s", "optimal_motion"]
+__all__ = ["MOTION_METHODS", "OPTIMAL", "Candidate", "OptimalMotion", "optimal_motion"]
 
-GRID_METHODS = ("exact", "paper", "equal-time", "linear")
+GRID_METHODS = tuple(METHODS)  # the candidates' planners
+OPTIMAL = "optimal"  # the method name of this module's motion
+MOTION_METHODS = (OPTIMAL, *GRID_METHODS)  # what a comparison or a plan may ask for; the default first
 SCREEN_STATIONS = 24  # speed-profile intervals when ranking candidates (energies within ~0.1%)
 FINAL_STATIONS = 60
 PLANNED_SPREAD = 0.03  # candidates costing more than this above the cheapest, as planned, are not timed
 ROUNDING = 0.75  # candidates are rounded by from_path for this fraction of the acceleration limit
 ROUNDINGS = (1.0, 0.55)  # the refinement's other roundings
-
-
-def energy_window_s(deadline_s: float) -> float:
-    """The energy window shared by every motion compared against a deadline (s): the deadline
-    plus :data:`host.streaming.HOLD_S`, rounded up to whole analyzer updates (1.01 s → 1.25 s)."""
-    return analyzer_window_s(deadline_s)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -252,7 +249,7 @@ def optimal_motion(
 ) -> OptimalMotion:
     """The motion from ``start`` to ``goal`` (grid indices on ``grid``, whose power map is
     ``costs``) that the model predicts to spend the least supply energy over the window
-    :func:`energy_window_s` of the deadline, arriving by ``deadline_s`` (default: the straight
+    :func:`host.window.window_for` of the deadline, arriving by ``deadline_s`` (default: the straight
     line's duration as :func:`host.trajectory.from_path` times it), rest to rest, under the
     robot's velocity limit, ``acceleration_limit`` and the actuators' limits.
 
@@ -268,7 +265,7 @@ def optimal_motion(
     assert linear.project is not None
     if start == goal:
         still = linear.project
-        energy = window_energy(robot, still, energy_window_s(deadline_s or 0.0))
+        energy = window_energy(robot, still, window_for(deadline_s or 0.0))
         only = Candidate(
             "linear", linear.path_deg, energy.supply_j, still.duration_s, energy.supply_j, still.duration_s,
             energy.supply_j,
@@ -281,7 +278,7 @@ def optimal_motion(
     deadline = linear.project.duration_s if deadline_s is None else float(deadline_s)
     if not (math.isfinite(deadline) and deadline > 0):
         raise TrajectoryError(f"deadline: must be a finite positive number of seconds, got {deadline:g}")
-    window = energy_window_s(max(deadline, linear.project.duration_s))  # covers the baseline too
+    window = window_for(max(deadline, linear.project.duration_s))  # covers the baseline too
     supply_quiescent = robot.actuator.supply_v * robot.actuator.quiescent_a
     hold_copper = hold_power(robot, np.radians(grid.degrees_of(np.array([goal]))[0])) - supply_quiescent
 

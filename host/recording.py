@@ -360,6 +360,7 @@ def _log_recording(rec: rr.RecordingStream, result: Comparison, recording_id: st
         digests.append(_log_block(rec, f"paths/{s.method}/samples", block))
     by_method = {m.method: m for m in result.motions}
     motions = [by_method.get(m) for m in methods]
+    predicted = {m.method: p.supply_j for m, p in zip(result.motions, result.predicted, strict=False)}
     run: Block = {
         "format": [FORMAT],
         "recording_id": [recording_id],
@@ -372,6 +373,7 @@ def _log_recording(rec: rr.RecordingStream, result: Comparison, recording_id: st
         ),
         "late": np.array([m in result.late for m in methods], dtype=np.bool_),
         "deadline_s": np.array([result.deadline_s], dtype=np.float64),
+        "predicted_j": np.array([predicted.get(m, np.nan) for m in methods], dtype=np.float64),
     }
     settings = _settings_block(result.settings)
     run_digest = _log_block(rec, "run", run, extra=_prefixed(settings))
@@ -676,6 +678,7 @@ def read_samples(path: str | Path) -> tuple[list[PathSamples], dict[str, Any]]:
         "grid_cost": [float(v) for v in _array(run, "grid_cost", path)],
         "late": [m for m, late in zip(methods, _array(run, "late", path), strict=True) if late],
         "deadline_s": float(_array(run, "deadline_s", path)[0]),
+        "predicted_j": [float(v) for v in _array(run, "predicted_j", path)] if "predicted_j" in run else None,
         "recording_id": _texts(run, "recording_id", path)[0],
         "settings": {key: _python(settings[key]) for key in sorted(settings)},
     }
@@ -699,6 +702,7 @@ def read_report(path: str | Path) -> tuple[Report, dict[str, Any]]:
         [value(v) for v in run["grid_cost"]],
         run["deadline_s"],
         run["late"],
+        None if run["predicted_j"] is None else [value(v) for v in run["predicted_j"]],
     )
     return report, run
 

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from host.experiment import BASELINE, Comparison, saving_pct
-from host.streaming import HOLD_S, PathSummary
+from host.streaming import PathSummary
+from host.window import HOLD_S
 
 __all__ = ["Report", "not_followed", "paths_json", "paths_table", "report_of", "summary_json"]
 
@@ -27,6 +28,7 @@ class Report:
     grid_costs: list[float | None]
     deadline_s: float
     late: list[str]
+    predicted_j: list[float | None] | None = None  # the energy model's supply energy, per path
 
     def saving_pct(self, *, copper: bool = False) -> float | None:
         return saving_pct(self.summaries, self.late, copper=copper)
@@ -39,15 +41,24 @@ def report_of(comparison: Comparison) -> Report:
         [m.grid_cost for m in comparison.motions],
         comparison.deadline_s,
         comparison.late,
+        [p.supply_j for p in comparison.predicted] if comparison.predicted else None,
     )
 
 
 def paths_json(report: Report) -> list[dict[str, object]]:
     """Per path: its summary (:meth:`PathSummary.to_json`), moves, grid cost and whether it arrived
     by the deadline."""
+    predicted = report.predicted_j or [None] * len(report.summaries)
     return [
-        {**s.to_json(), "moves": m, "grid_cost": c, "arrives_by_deadline": s.method not in report.late}
-        for s, m, c in zip(report.summaries, report.moves, report.grid_costs, strict=True)
+        {
+            **s.to_json(),
+            "predicted_energy_j": p,
+            "prediction_error_pct": None if p is None else 100.0 * (p / s.energy_j - 1.0),
+            "moves": m,
+            "grid_cost": c,
+            "arrives_by_deadline": s.method not in report.late,
+        }
+        for s, p, m, c in zip(report.summaries, predicted, report.moves, report.grid_costs, strict=True)
     ]
 
 
@@ -65,19 +76,22 @@ def summary_json(report: Report) -> dict[str, object]:
 
 def paths_table(report: Report) -> list[str]:
     """The table of paths, the saving line and how the window was chosen."""
+    predicted = report.predicted_j or [None] * len(report.summaries)
     lines = [
-        f"{'path':<11}{'moves':>6}{'duration':>10}{'supply energy':>15}{'copper loss':>13}{'max error':>11}"
+        f"{'path':<11}{'moves':>6}{'duration':>10}{'supply energy':>15}{'predicted':>11}{'copper loss':>13}"
+        f"{'max error':>11}"
     ]
-    for s, m in zip(report.summaries, report.moves, strict=True):
+    for s, m, p in zip(report.summaries, report.moves, predicted, strict=True):
         moves = "—" if m is None else str(m)
         late = "  late: not compared" if s.method in report.late else ""
         if s.tracking_ok is False:
             late += f"  NOT FOLLOWED (bound {np.degrees(s.tracking_bound_rad):.2f}°)"
         if s.saturated_s > 0:
             late += f"  saturated {s.saturated_s:.2f} s"
+        guess = "—" if p is None else f"{p:.4f} J"
         lines.append(
-            f"{s.method:<11}{moves:>6}{s.duration_s:>9.3f}s{s.energy_j:>13.4f} J{s.copper_loss_j:>11.4f} J"
-            f"{np.degrees(s.max_tracking_error_rad):>10.3f}°{late}"
+            f"{s.method:<11}{moves:>6}{s.duration_s:>9.3f}s{s.energy_j:>13.4f} J{guess:>11}"
+            f"{s.copper_loss_j:>11.4f} J{np.degrees(s.max_tracking_error_rad):>10.3f}°{late}"
         )
     saving = report.saving_pct()
     first = report.summaries[0].method if report.summaries else None

@@ -17,12 +17,12 @@ import numpy as np
 
 from host.errors import StreamError
 from host.trajectory import Trajectory
+from host.window import HOLD_S
 from protocol.errors import ProtocolError
 from protocol.messages import AnalyzerReading, JointInfo, Message, Telemetry
 from protocol.session import HostClient
 
 __all__ = [
-    "HOLD_S",
     "PathSamples",
     "PathSummary",
     "StreamError",
@@ -32,11 +32,6 @@ __all__ = [
     "summarize",
     "tracking_bound",
 ]
-
-# After a path's last setpoint the arm is stopped and the measurement goes on for this long while
-# it holds: every path's energy window is its duration plus at least HOLD_S (s), rounded up to
-# whole analyzer updates.
-HOLD_S = 0.2
 
 
 @dataclass

@@ -46,7 +46,6 @@ import numpy as np
 
 from host.energy import (
     WindowEnergy,
-    analyzer_window_s,
     check_motion,
     check_trajectory,
     electrical,
@@ -57,6 +56,7 @@ from host.energy import (
 )
 from host.errors import PlanningError, TrajectoryError
 from host.trajectory import Trajectory, check_limits, from_positions
+from host.window import window_for
 from protocol.robot import Robot
 
 __all__ = ["SmoothPath", "TimeScaling", "optimal_timing"]
@@ -618,7 +618,7 @@ def optimal_timing(
     clock: Callable[[], float] = time.perf_counter,
 ) -> TimeScaling:
     """The timing of ``path`` that minimises the predicted supply energy over the window
-    ``[0, window_s]`` (default :func:`host.energy.analyzer_window_s` of the deadline), rest to
+    ``[0, window_s]`` (default :func:`host.window.window_for` of the deadline), rest to
     rest, arriving by ``deadline_s``, under the velocity limit (default the robot's), the
     acceleration limit and the bridge's duty and current limits.
 
@@ -640,7 +640,7 @@ def optimal_timing(
     check_limits(vmax, acceleration_limit)
     if not (math.isfinite(deadline_s) and deadline_s > 0):
         raise TrajectoryError(f"deadline: must be a finite positive number of seconds, got {deadline_s:g}")
-    window = analyzer_window_s(deadline_s) if window_s is None else window_s
+    window = window_for(deadline_s) if window_s is None else window_s
     jerk_samples = max(1, round(jerk_s * rate_hz))
     t_max = deadline_s - (jerk_samples + 2) / rate_hz  # the filter lengthens the motion
     st = _stations(robot, path, stations)

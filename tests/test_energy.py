@@ -13,8 +13,6 @@ from rig_energy import measured_energy
 from firmware_sim.analyzer import AnalyzerConfig
 from firmware_sim.plant import ArmParameters, ArmPlant
 from host.energy import (
-    ANALYZER_UPDATE_S,
-    analyzer_window_s,
     check_motion,
     checked_from_path,
     electrical,
@@ -27,8 +25,8 @@ from host.errors import MotionInfeasibleError, TrajectoryError
 from host.grid import Grid
 from host.planning import plan
 from host.powermap import holding_torques, power_map
-from host.streaming import HOLD_S
 from host.trajectory import from_path
+from host.window import ANALYZER_UPDATE_S, HOLD_S, window_for
 from protocol.robot import Robot
 
 
@@ -101,12 +99,12 @@ def test_the_gearbox_loses_power_in_both_directions(robot: Robot) -> None:
 
 def test_window_and_analyzer_constants_are_the_rigs() -> None:
     assert AnalyzerConfig().update_interval_s == ANALYZER_UPDATE_S
-    assert analyzer_window_s(1.01) == pytest.approx(1.25)
-    assert analyzer_window_s(0.85) == pytest.approx(1.05)
-    assert analyzer_window_s(1.05) == pytest.approx(1.25)  # exactly whole: not one more update
-    assert analyzer_window_s(0.0) == pytest.approx(HOLD_S)
+    assert window_for(1.01) == pytest.approx(1.25)
+    assert window_for(0.85) == pytest.approx(1.05)
+    assert window_for(1.05) == pytest.approx(1.25)  # exactly whole: not one more update
+    assert window_for(0.0) == pytest.approx(HOLD_S)
     with pytest.raises(ValueError, match="duration"):
-        analyzer_window_s(-1.0)
+        window_for(-1.0)
 
 
 def _path(robot: Robot, start: tuple[int, int], goal: tuple[int, int], method: str) -> np.ndarray:
@@ -137,7 +135,7 @@ def test_predicted_supply_energy_is_the_analyzers_within_1_percent(
 ) -> None:
     vmax = robot.limits.velocity_rad_s
     traj = from_path(_path(robot, start, goal, method), velocity_limit=vmax, acceleration_limit=20.0)
-    window = analyzer_window_s(traj.duration_s)
+    window = window_for(traj.duration_s)
     predicted = window_energy(robot, traj, window)
     assert predicted.window_s == window
     assert predicted.supply_j == pytest.approx(measured_energy(robot, traj, window), rel=0.01)

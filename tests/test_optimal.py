@@ -15,8 +15,9 @@ from rig_energy import measured_energy
 from host.energy import check_trajectory
 from host.errors import MotionInfeasibleError
 from host.grid import Grid
-from host.optimal import OptimalMotion, energy_window_s, optimal_motion
+from host.optimal import OptimalMotion, optimal_motion
 from host.powermap import power_map
+from host.window import window_for
 from protocol.robot import Robot
 
 
@@ -38,8 +39,8 @@ def paper(robot: Robot, grid_1deg: Grid, costs: np.ndarray) -> OptimalMotion:
 
 
 def test_the_energy_window_is_the_deadline_plus_the_hold_in_whole_updates() -> None:
-    assert energy_window_s(1.01) == pytest.approx(1.25)
-    assert energy_window_s(2.0) == pytest.approx(2.2)
+    assert window_for(1.01) == pytest.approx(1.25)
+    assert window_for(2.0) == pytest.approx(2.2)
 
 
 def test_the_papers_move_saves_five_percent_against_the_straight_line(paper: OptimalMotion) -> None:
@@ -104,7 +105,7 @@ def test_more_time_never_saves_less(robot: Robot, grid_1deg: Grid, costs: np.nda
     saved = []
     for deadline in (1.01, 1.25, 1.5, 2.0):
         m = motion(robot, grid_1deg, costs, (0, 0), (90, 0), deadline_s=deadline)
-        assert m.window_s == pytest.approx(energy_window_s(deadline))
+        assert m.window_s == pytest.approx(window_for(deadline))
         assert m.trajectory.duration_s <= deadline
         saved.append(m.baseline_j - m.energy.supply_j)
     assert all(later >= earlier - 2e-5 for earlier, later in itertools.pairwise(saved))

@@ -6,6 +6,8 @@ import argparse
 import json
 import time
 
+import numpy as np
+
 from host.arguments import (
     degrees_text,
     grid_for,
@@ -15,10 +17,12 @@ from host.arguments import (
     writable_path,
     write_json_file,
 )
-from host.errors import CliError
-from host.grid import MAX_NODES
-from host.planning import METHODS, PlanResult, plan
+from host.errors import CliError, HostError
+from host.grid import MAX_NODES, Grid
+from host.optimal import MOTION_METHODS, OPTIMAL, OptimalMotion, optimal_motion
+from host.planning import PlanResult, plan
 from host.powermap import power_map
+from host.trajectory import MAX_RAMP_S, check_limits
 from protocol.robot import Robot, load_robot
 
 __all__ = ["add_parser", "run"]
@@ -27,14 +31,17 @@ __all__ = ["add_parser", "run"]
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     parser = sub.add_parser(
         "plan",
-        help="plan a minimum-holding-energy joint path",
+        help="plan the energy-optimal motion, or one of the paper's gravity-map paths",
         description=(
-            "Plan a joint path from START to GOAL on the gravity power map W = τ1² + τ2² over the "
-            "(θ1, θ2) grid, 8-connected, a diagonal move taking as long as an axial one. "
-            "Methods: exact = minimum ΣW over every node (start and goal included); "
-            "paper = the paper's flow chart (stops when the goal enters the open list); "
-            "equal-time = minimum ΣW with as many moves as the straight path; "
-            "linear = the straight joint path."
+            "Plan START → GOAL. optimal (the default): the motion the energy model says spends least "
+            "supply energy arriving by the deadline, measured over the same window as the straight "
+            "path — the grid planners' paths as candidates, each timed for least energy, the best "
+            "refined; prints the predicted energy and the saving. The paper's grid paths on the "
+            "gravity power map W = τ1² + τ2² over the (θ1, θ2) grid, 8-connected, a diagonal move "
+            "taking as long as an axial one: exact = minimum ΣW over every node (start and goal "
+            "included); paper = the paper's flow chart (stops when the goal enters the open list); "
+            "equal-time = minimum ΣW with as many moves as the straight path; linear = the straight "
+            "joint path."
         ),
     )
     parser.add_argument(
@@ -51,7 +58,25 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         help="grid step in degrees; must divide both ranges and make at most "
         f"{MAX_NODES:,} nodes (default: the robot file's, 1)",
     )
-    parser.add_argument("--method", choices=list(METHODS), default="exact", help="planner (default: exact)")
+    parser.add_argument(
+        "--method", choices=list(MOTION_METHODS), default=OPTIMAL, help="what to plan (default: optimal)"
+    )
+    parser.add_argument(
+        "--acceleration-limit",
+        type=float,
+        default=20.0,
+        metavar="RAD_S2",
+        help="joint acceleration limit of the optimal motion, rad/s² (default: 20); at least the "
+        f"velocity limit over {MAX_RAMP_S:g} s",
+    )
+    parser.add_argument(
+        "--deadline",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="the optimal motion arrives by then (default: the straight path's duration at the velocity "
+        "limit, the paper's baseline)",
+    )
     parser.add_argument(
         "--robot",
         metavar="FILE",
@@ -74,6 +99,8 @@ def run(args: argparse.Namespace) -> int:
     start = pose_index(robot, grid, args.start, "--start")
     goal = pose_index(robot, grid, args.goal, "--goal")
     costs = power_map(robot, grid)
+    if args.method == OPTIMAL:
+        return _optimal(args, robot, grid, costs, start, goal, began)
     result = plan(costs, grid, start, goal, args.method, velocity_limit_rad_s=robot.limits.velocity_rad_s)
     payload = result.to_json()
     payload["robot"] = robot.name
@@ -87,6 +114,11 @@ def run(args: argparse.Namespace) -> int:
                 costs, grid, start, goal, "linear", velocity_limit_rad_s=robot.limits.velocity_rad_s
             )
         print(_summary(result, baseline, robot, time.perf_counter() - began))
+    _write_output(args, payload)
+    return 0
+
+
+def _write_output(args: argparse.Namespace, payload: dict[str, object]) -> None:
     if args.output:  # after the result is printed: a failure here loses nothing
         try:
             write_json_file(args.output, payload)
@@ -94,7 +126,74 @@ def run(args: argparse.Namespace) -> int:
             raise CliError(f"--output: cannot write {args.output}: {exc.strerror or exc}") from exc
         if not args.json:
             print(f"wrote {args.output}")
+
+
+def _optimal(args: argparse.Namespace, robot: Robot, grid: Grid, costs: np.ndarray, start: tuple[int, int],
+             goal: tuple[int, int], began: float) -> int:  # fmt: skip
+    check_limits(robot.limits.velocity_rad_s, args.acceleration_limit, what="--acceleration-limit")
+    if args.deadline is not None and not args.deadline > 0:
+        raise CliError(f"--deadline: must be a positive number of seconds, got {args.deadline:g}")
+    try:
+        found = optimal_motion(
+            robot, grid, costs, start, goal,
+            acceleration_limit=args.acceleration_limit, deadline_s=args.deadline,
+        )  # fmt: skip
+    except HostError as exc:
+        raise type(exc)(str(exc).replace("deadline:", "--deadline:", 1)) from exc
+    traj = found.trajectory
+    payload: dict[str, object] = {
+        "method": OPTIMAL,
+        "robot": robot.name,
+        "start_deg": [float(v) for v in np.degrees(traj.q[0])],
+        "goal_deg": [float(v) for v in np.degrees(traj.q[-1])],
+        "velocity_limit_rad_s": robot.limits.velocity_rad_s,
+        "acceleration_limit_rad_s2": args.acceleration_limit,
+        **found.to_json(),
+    }
+    if args.json:
+        print(json.dumps(payload))
+    else:
+        print(_optimal_summary(found, robot, args.acceleration_limit, time.perf_counter() - began))
+    if args.output:
+        payload["trajectory"] = {
+            "rate_hz": traj.rate_hz,
+            "q_rad": traj.q.tolist(),
+            "qd_rad_s": traj.qd.tolist(),
+            "qdd_rad_s2": traj.qdd.tolist(),
+        }
+    _write_output(args, payload)
     return 0
+
+
+def _optimal_summary(found: OptimalMotion, robot: Robot, acceleration_limit: float, wall_s: float) -> str:
+    q = np.degrees(found.trajectory.q)
+    (s1, s2), (g1, g2) = q[0], q[-1]
+    lin, lin_opt = found.baseline_j, found.linear_optimal_j
+    return "\n".join(
+        [
+            f"optimal motion ({degrees_text(s1)}, {degrees_text(s2)}) → ({degrees_text(g1)}, "
+            f"{degrees_text(g2)}) for {robot.name}, velocity ≤ {robot.limits.velocity_rad_s:g} rad/s, "
+            f"acceleration ≤ {acceleration_limit:g} rad/s²",
+            f"  path             from the candidate {found.chosen}, timed for the least supply energy",
+            f"  duration         {found.trajectory.duration_s:.3f} s, arriving by the "
+            f"{found.deadline_s:.2f} s deadline",
+            f"  supply energy    {found.energy.supply_j:.4f} J predicted over the {found.window_s:.2f} s "
+            f"window (copper {found.energy.copper_j:.4f} J)",
+            f"  vs linear        {lin:.4f} J as the paper times it: {_less(found.energy.supply_j, lin)}; "
+            f"{lin_opt:.4f} J timed optimally: {_less(found.energy.supply_j, lin_opt)}",
+            f"  planning         {len(found.candidates)} candidates, {found.newton_steps} Newton steps, "
+            f"{found.timings_ms.get('total', 0.0):.0f} ms ({wall_s * 1e3:.0f} ms with the map)",
+        ]
+    )
+
+
+def _less(value: float, baseline: float) -> str:
+    """How ``value`` compares with ``baseline``: "5.0% less", "2.1% more", or "the same to 0.1%"
+    (equal to the printed precision: e.g. the same path one ulp apart)."""
+    saving = 100.0 * (1.0 - value / baseline) if baseline > 0 else 0.0
+    if round(saving, 1) == 0:
+        return "the same to 0.1%"
+    return f"{abs(saving):.1f}% {'less' if saving > 0 else 'more'}"
 
 
 def _summary(result: PlanResult, baseline: PlanResult | None, robot: Robot, wall_s: float) -> str:
@@ -111,11 +210,7 @@ def _summary(result: PlanResult, baseline: PlanResult | None, robot: Robot, wall
         f"  farthest from θ2 = {degrees_text(s2)}: ({degrees_text(p1)}, {degrees_text(p2)})",
     ]
     if baseline is not None:
-        saving = 100.0 * (1.0 - result.cost / baseline.cost) if baseline.cost > 0 else 0.0
-        if round(saving, 1) == 0:  # equal to the printed precision (e.g. the same path, one ulp apart)
-            change = "the same to 0.1%"
-        else:
-            change = f"{abs(saving):.1f}% {'less' if saving > 0 else 'more'}"
+        change = _less(result.cost, baseline.cost)
         lines.append(f"  vs linear        ΣW {baseline.cost:.6f} in {baseline.moves} moves: {change}")
     lines.append(
         f"  search           {result.nodes_expanded} nodes in {result.plan_ms:.2f} ms "

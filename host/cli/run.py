@@ -17,11 +17,11 @@ from host.arguments import grid_for, open_external, point_deg, pose_index, step_
 from host.devices import DEFAULT_NODE, Controller, LinkedController, VirtualController
 from host.errors import CliError, HostError, RecordingError
 from host.experiment import Comparison, Experiment
-from host.planning import METHODS
+from host.optimal import MOTION_METHODS, OPTIMAL
 from host.report import not_followed, paths_table, report_of, summary_json
 from host.trajectory import MAX_RAMP_S
 from protocol.can_mapping import MAX_NODE_ID
-from protocol.robot import load_robot
+from protocol.robot import Robot, load_robot
 
 __all__ = ["add_parser", "run"]
 
@@ -45,10 +45,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     )
     parser.add_argument("--start", type=point_deg, required=True, metavar="θ1,θ2", help="start pose, degrees")
     parser.add_argument("--goal", type=point_deg, required=True, metavar="θ1,θ2", help="goal pose, degrees")
-    parser.add_argument("--method", choices=list(METHODS), default="exact", help="planner (default: exact)")
+    parser.add_argument(
+        "--method",
+        choices=list(MOTION_METHODS),
+        default=OPTIMAL,
+        help="the motion judged: optimal = the one the energy model says spends least supply energy over "
+        "the window (default); exact, paper, equal-time, linear = the paper's grid paths, timed at the "
+        "velocity limit",
+    )
     parser.add_argument(
         "--compare",
-        choices=list(METHODS),
+        choices=list(MOTION_METHODS),
         action="append",
         default=[],
         metavar="METHOD",
@@ -200,20 +207,23 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _option_of(message: str) -> str:
-    """A library message about a setting, naming the option that sets it."""
+    """A library message about a setting, naming the option that sets it (after the method a
+    message may start with)."""
+    head, _, rest = message.partition(": ")
+    about = rest if head in MOTION_METHODS else message
     for setting, option in (
         ("stream rate", "--stream-rate"),
         ("deadline", "--deadline"),
         ("acceleration limit", "--acceleration-limit"),
     ):
-        if message.startswith(setting + ":"):
-            return option + message[len(setting) :]
+        if about.startswith(setting + ":"):
+            return option + about[len(setting) :]
     return message
 
 
-def _controller(args: argparse.Namespace, robot: object) -> Controller:
+def _controller(args: argparse.Namespace, robot: Robot) -> Controller:
     if not (args.serial or args.can):
-        return VirtualController(robot, args.transport)  # type: ignore[arg-type]
+        return VirtualController(robot, args.transport)
     node = DEFAULT_NODE if args.node is None else args.node
     transport = open_external(args.serial, args.can, args.bitrate, args.log, node)
     link = f"serial {args.serial}" if args.serial else f"can {args.can}"
