@@ -3,6 +3,7 @@
 Methods (``METHODS``): ``exact`` (minimum ΣW, start and goal included), ``paper`` (the paper's flow
 chart literally), ``equal-time`` (minimum ΣW among paths with as many moves as the straight one)
 and ``linear`` (the straight joint path). :func:`plan` runs one and returns a :class:`PlanResult`.
+``KERNEL`` says whether the grid search runs compiled or in pure Python (see :mod:`host.planning.search`).
 """
 
 from __future__ import annotations
@@ -17,9 +18,9 @@ from host.grid import Grid
 from host.planning.equal_time import equal_time
 from host.planning.linear import linear
 from host.planning.result import PlanResult
-from host.planning.search import search
+from host.planning.search import KERNEL, search
 
-__all__ = ["METHODS", "PlanResult", "plan"]
+__all__ = ["KERNEL", "METHODS", "PlanResult", "plan"]
 
 Index = tuple[int, int]
 Planner = Callable[[np.ndarray, Index, Index], tuple[np.ndarray, float, int]]
