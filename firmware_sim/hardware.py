@@ -2,21 +2,47 @@
 
 :func:`tick_python` is the reference, built from :mod:`firmware_sim.plant` and
 :mod:`firmware_sim.motor`; :class:`Hardware` runs the same model compiled (``_hardware.c``),
-about 20× faster, and the tests hold the two to rounding.
+about 20× faster, and the tests hold the two to rounding. Where the package was installed without
+its extensions, :class:`Hardware` runs :func:`tick_python` itself. :data:`KERNEL` says which is in
+use (``"compiled"`` or ``"python"``); the environment variable ``ARMSIM_NO_EXTENSIONS=1`` selects
+the Python model even where the compiled one is installed (at install time it skips building it).
 """
 
 from __future__ import annotations
 
+import logging
+import os
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Literal
 
-from firmware_sim import _hardware
+from firmware_sim.errors import SimConfigError
 from firmware_sim.motor import Motors
 from firmware_sim.plant import ArmPlant
 
-__all__ = ["Hardware", "TickResult", "tick_python"]
+__all__ = ["KERNEL", "Hardware", "Kernel", "TickResult", "tick_python"]
+
+log = logging.getLogger(__name__)
 
 State = tuple[float, float, float, float, float, float]
 Energies = tuple[float, float, float, float, float]  # supply, copper, shaft, joint, friction (J)
+Kernel = Literal["compiled", "python"]
+CompiledRun = Callable[
+    [Sequence[float], Sequence[float], Sequence[float], int, float], tuple[State, Energies, tuple[float, ...]]
+]
+
+
+def _compiled() -> CompiledRun | None:
+    try:
+        from firmware_sim import _hardware
+    except ImportError:
+        return None
+    return _hardware.run
+
+
+_COMPILED = None if os.environ.get("ARMSIM_NO_EXTENSIONS", "") not in ("", "0") else _compiled()
+KERNEL: Kernel = "python" if _COMPILED is None else "compiled"
+_warned = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,9 +82,27 @@ def tick_python(plant: ArmPlant, motors: Motors, state: State, duty: tuple[float
 
 
 class Hardware:
-    """The compiled tick for one plant and its motors."""
+    """The tick for one plant and its motors, on ``kernel`` (default :data:`KERNEL`).
 
-    def __init__(self, plant: ArmPlant, motors: Motors) -> None:
+    Raises :class:`SimConfigError` for an unknown kernel, or ``"compiled"`` where it is not
+    installed."""
+
+    def __init__(self, plant: ArmPlant, motors: Motors, *, kernel: Kernel | None = None) -> None:
+        global _warned
+        chosen = KERNEL if kernel is None else kernel
+        if chosen not in ("compiled", "python"):
+            raise SimConfigError(f"unknown hardware kernel {kernel!r}; choose 'compiled' or 'python'")
+        if chosen == "compiled" and _COMPILED is None:
+            raise SimConfigError("the compiled hardware kernel is not installed (see hardware.KERNEL)")
+        if chosen == "python" and kernel is None and not _warned:
+            _warned = True
+            log.warning(
+                "the simulator's compiled hardware kernel is not installed: using the pure-Python model, "
+                "about 20 times slower (reinstall with a C compiler and without ARMSIM_NO_EXTENSIONS)"
+            )
+        self.kernel: Kernel = chosen
+        self._plant, self._motors = plant, motors
+        self._run = _COMPILED if chosen == "compiled" else None
         p, a = plant.p, motors.actuator
         self._params = (
             p.m1, p.m2, p.l1, p.l2, p.g, *p.rotor_inertia, *p.viscous, *p.coulomb, p.coulomb_speed,
@@ -67,5 +111,8 @@ class Hardware:
         )  # fmt: skip
 
     def tick(self, state: State, duty: tuple[float, float, float], substeps: int, dt: float) -> TickResult:
-        s, e, currents = _hardware.run(state, self._params, duty, substeps, dt)
+        """``substeps`` plant steps of ``dt`` seconds under ``duty``, from ``state``."""
+        if self._run is None:
+            return tick_python(self._plant, self._motors, state, duty, substeps, dt)
+        s, e, currents = self._run(state, self._params, duty, substeps, dt)
         return TickResult(s, e, currents)
