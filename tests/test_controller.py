@@ -44,7 +44,6 @@ def test_no_float_in_the_firmware_source(module: Any) -> None:
                 "collections",
                 "firmware_sim.firmware.constants",
                 "firmware_sim.firmware.fixedpoint",
-                "firmware_sim.firmware.sine_table",
             }
 
 

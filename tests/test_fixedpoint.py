@@ -1,16 +1,18 @@
-"""Fixed-point helpers against numpy's int32/int64 arithmetic and exact rationals; table trig
-against math.sin within its stated bound."""
+"""Fixed-point helpers against numpy's int32/int64 arithmetic and exact rationals; the sine table
+against sines computed here in 40-digit decimal arithmetic; table trig against math.sin within its
+stated bound."""
 
 from __future__ import annotations
 
+import decimal
 import math
+from decimal import Decimal
 from fractions import Fraction
 
 import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from firmware_sim.firmware.constants import sine_table
 from firmware_sim.firmware.fixedpoint import (
     INT32_MAX,
     INT32_MIN,
@@ -33,8 +35,36 @@ edges = st.sampled_from([INT32_MIN, INT32_MIN + 1, -1, 0, 1, INT32_MAX - 1, INT3
 i32 = st.one_of(int32, edges)
 
 
-def test_table_is_its_generator() -> None:
-    assert sine_table(10) == SIN_TABLE
+def decimal_sine_table(bits: int) -> list[int]:
+    """round(sin(2πk/2^bits)·2³⁰) by Taylor series in 40-digit decimals, π by Machin's formula: no
+    floating point, no libm."""
+    with decimal.localcontext() as ctx:
+        ctx.prec = 40
+
+        def arctan_inverse(x: int) -> Decimal:  # arctan(1/x) = Σ (−1)^n / ((2n+1) x^(2n+1))
+            total, power, n = Decimal(0), Decimal(1) / x, 0
+            while power > Decimal(10) ** -45:
+                total += (-1) ** n * power / (2 * n + 1)
+                power /= x * x
+                n += 1
+            return total
+
+        pi = 4 * (4 * arctan_inverse(5) - arctan_inverse(239))
+        table = []
+        for k in range(2**bits + 1):
+            x = 2 * pi * k / 2**bits
+            x -= 2 * pi * round(x / (2 * pi))  # into [−π, π], where the series converges fast
+            term, total, n = x, Decimal(0), 1
+            while abs(term) > Decimal(10) ** -45:
+                total += term
+                term = -term * x * x / ((n + 1) * (n + 2))
+                n += 2
+            table.append(int((total * 2**30).to_integral_value(rounding=decimal.ROUND_HALF_EVEN)))
+        return table
+
+
+def test_table_is_the_rounded_sine() -> None:
+    assert list(SIN_TABLE) == decimal_sine_table(10)
     assert len(SIN_TABLE) == 1025 and SIN_TABLE[256] == 2**30 and SIN_TABLE[1024] == 0
 
 
