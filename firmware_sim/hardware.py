@@ -2,10 +2,11 @@
 
 :func:`tick_python` is the reference, built from :mod:`firmware_sim.plant` and
 :mod:`firmware_sim.motor`; :class:`Hardware` runs the same model compiled (``_hardware.c``),
-about 20× faster, and the tests hold the two to rounding. Where the package was installed without
-its extensions, :class:`Hardware` runs :func:`tick_python` itself. :data:`KERNEL` says which is in
-use (``"compiled"`` or ``"python"``); the environment variable ``ARMSIM_NO_EXTENSIONS=1`` selects
-the Python model even where the compiled one is installed (at install time it skips building it).
+about 60× faster (a whole rig tick, firmware included, about 6×), and the tests hold the two to
+rounding. Where the package was installed without its extensions, :class:`Hardware` runs
+:func:`tick_python` itself. :data:`KERNEL` says which is in use (``"compiled"`` or ``"python"``);
+the environment variable ``ARMSIM_NO_EXTENSIONS=1`` selects the Python model even where the
+compiled one is installed (at install time it skips building it).
 """
 
 from __future__ import annotations
@@ -40,7 +41,8 @@ def _compiled() -> CompiledRun | None:
     return _hardware.run
 
 
-_COMPILED = None if os.environ.get("ARMSIM_NO_EXTENSIONS", "") not in ("", "0") else _compiled()
+_SWITCHED_OFF = os.environ.get("ARMSIM_NO_EXTENSIONS", "") not in ("", "0")
+_COMPILED = None if _SWITCHED_OFF else _compiled()
 KERNEL: Kernel = "python" if _COMPILED is None else "compiled"
 _warned = False
 
@@ -96,10 +98,8 @@ class Hardware:
             raise SimConfigError("the compiled hardware kernel is not installed (see hardware.KERNEL)")
         if chosen == "python" and kernel is None and not _warned:
             _warned = True
-            log.warning(
-                "the simulator's compiled hardware kernel is not installed: using the pure-Python model, "
-                "about 20 times slower (reinstall with a C compiler and without ARMSIM_NO_EXTENSIONS)"
-            )
+            why = "ARMSIM_NO_EXTENSIONS is set" if _SWITCHED_OFF else "no compiled hardware is installed"
+            log.warning(f"{why}: the simulated hardware runs in pure Python, the rig about 6 times slower")
         self.kernel: Kernel = chosen
         self._plant, self._motors = plant, motors
         self._run = _COMPILED if chosen == "compiled" else None

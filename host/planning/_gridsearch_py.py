@@ -5,7 +5,8 @@ port of the C kernel (see ``_gridsearch.c`` for the search and its lower bound),
 heap, whose sift-up and sift-down are written out here rather than taken from :mod:`heapq`. Among
 entries of equal key a heap's pop order depends on how it sifts, and that order decides which of
 several equal-cost paths is returned and how many nodes are expanded; with the same heap the two
-kernels agree exactly, which the tests check. It is about 50 to 100 times slower than the C kernel.
+kernels agree exactly, which the tests check. It is about 20 times slower than the C kernel (the
+paper's move at 0.1°, 303,917 nodes expanded: 2.5 s of CPU against 0.12 s).
 
 Memory: dictionaries hold a cost and a parent for every node the search reaches, so a search that
 stays near the straight line touches little of a large map, as the C kernel does.

@@ -8,7 +8,7 @@ cost is already final. They differ in the nodes they expand and, among equal-cos
 one they return.
 
 The kernel is compiled (``_gridsearch.c``) where the package was built with its extensions, and
-otherwise the pure-Python port ``_gridsearch_py``, which returns the same results 50 to 100 times
+otherwise the pure-Python port ``_gridsearch_py``, which returns the same results about 20 times
 more slowly. :data:`KERNEL` says which is in use (``"compiled"`` or ``"python"``); the environment
 variable ``ARMSIM_NO_EXTENSIONS=1`` selects the Python kernel even where the compiled one is
 installed (at install time it skips building it).
@@ -43,7 +43,8 @@ def _compiled() -> KernelFunction | None:
     return _gridsearch.search
 
 
-_COMPILED = None if os.environ.get("ARMSIM_NO_EXTENSIONS", "") not in ("", "0") else _compiled()
+_SWITCHED_OFF = os.environ.get("ARMSIM_NO_EXTENSIONS", "") not in ("", "0")
+_COMPILED = None if _SWITCHED_OFF else _compiled()
 KERNEL: Kernel = "python" if _COMPILED is None else "compiled"
 _warned = False
 
@@ -59,10 +60,8 @@ def _kernel(kernel: Kernel | None) -> KernelFunction:
         raise ValueError(f"unknown kernel {kernel!r}; choose 'compiled' or 'python'")
     if kernel is None and not _warned:
         _warned = True
-        log.warning(
-            "the planner's compiled search kernel is not installed: using the pure-Python one, "
-            "50 to 100 times slower (reinstall with a C compiler and without ARMSIM_NO_EXTENSIONS)"
-        )
+        why = "ARMSIM_NO_EXTENSIONS is set" if _SWITCHED_OFF else "no compiled search kernel is installed"
+        log.warning(f"{why}: the planner searches in pure Python, about 20 times slower")
     return _gridsearch_py.search
 
 
