@@ -46,9 +46,19 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("armsim")
+    except PackageNotFoundError:  # run from a source tree that is not installed
+        return "(not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="armsim-device", description=HELP.split("\n\n")[0])
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=Parser)
     serve = sub.add_parser(
         "serve",
@@ -113,10 +123,11 @@ def build_parser() -> argparse.ArgumentParser:
 def open_link(args: argparse.Namespace) -> tuple[Transport, str]:
     """The device side of the requested link, and what to tell the host to open."""
     from protocol.transport import CanTransport, SerialTransport
-    from protocol.transport.pty import PtyPort
 
     if args.serial is not None:
         if args.serial == "pty":
+            from protocol.transport.pty import PtyPort  # POSIX only: imported where it is used
+
             port = PtyPort()
             return SerialTransport(port, args.node), f"serial: {port.slave_path}"
         return SerialTransport.open(url=args.serial, node_id=args.node), f"serial: {args.serial}"

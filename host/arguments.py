@@ -95,10 +95,11 @@ def write_json_file(path: str | Path, obj: Any) -> None:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or Path("."))
     try:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)  # as open() would create it (mkstemp makes it 0600)
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            if hasattr(os, "fchmod"):  # POSIX (Windows has no such mode bits, nor fchmod before 3.13)
+                umask = os.umask(0)
+                os.umask(umask)
+                os.fchmod(fh.fileno(), 0o666 & ~umask)  # as open() would create it (mkstemp: 0600)
             json.dump(obj, fh, indent=1)
             fh.write("\n")
         os.replace(tmp, path)
