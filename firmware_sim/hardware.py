@@ -35,7 +35,7 @@ CompiledRun = Callable[
 
 def _compiled() -> CompiledRun | None:
     try:
-        from firmware_sim import _hardware
+        import firmware_sim._hardware as _hardware
     except ImportError:
         return None
     return _hardware.run

@@ -23,8 +23,8 @@ from typing import Literal
 
 import numpy as np
 
+import host.planning._gridsearch_py as _gridsearch_py
 from host.errors import NoPathError
-from host.planning import _gridsearch_py
 
 __all__ = ["KERNEL", "Kernel", "search"]
 
@@ -37,7 +37,7 @@ KernelFunction = Callable[[np.ndarray, int, int, int, int, int, bool], tuple[flo
 
 def _compiled() -> KernelFunction | None:
     try:
-        from host.planning import _gridsearch
+        import host.planning._gridsearch as _gridsearch
     except ImportError:
         return None
     return _gridsearch.search
