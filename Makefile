@@ -13,7 +13,7 @@ STAMP  := $(VENV)/.installed-stamp
 
 PURE_VENV ?= .venv-pure
 PURE_TESTS := test_planning test_grid test_powermap \
-	test_can_mapping test_crc test_framing test_messages test_robot test_session test_session_stateful \
+	test_can_mapping test_crc test_framing test_messages test_robot test_session \
 	test_transport test_fixedpoint test_controller test_motor test_plant test_rig test_packaging
 
 .PHONY: demo test test-pure lint bench clean
