@@ -25,7 +25,7 @@ $(STAMP): pyproject.toml setup.py host/planning/_gridsearch.c firmware_sim/_hard
 	touch $@
 
 demo: $(STAMP)
-	$(BIN)/armhost run --start 0,0 --goal 90,0 --method equal-time --compare linear --record demo.rrd
+	$(BIN)/armhost run --start 0,0 --goal 90,0 --compare paper --compare linear --deadline 1.21 --record demo.rrd
 
 test: $(STAMP) lint
 	$(BIN)/python -m pytest

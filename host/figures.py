@@ -21,7 +21,7 @@ from protocol.robot import Robot
 
 __all__ = ["FIGURES", "pyplot", "save_figures"]
 
-FIGURES = ("map_paths.png", "cartesian_paths.png", "power_traces.png", "pose_sweep.png")
+FIGURES = ("map_paths.png", "cartesian_paths.png", "power_traces.png", "pose_sweep.png", "optimal_timing.png")
 MARGIN = 0.1  # the axes span the data and this fraction of it on either side
 # Each method its colour, line style and marker, so that paths that run close stay apart.
 STYLE: dict[str, dict[str, Any]] = {
@@ -71,7 +71,7 @@ def save_figures(
         directory.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise HostError(f"--figures: cannot create {directory}: {exc.strerror or exc}") from exc
-    makers = (_map, _cartesian, _power, _sweep)
+    makers = (_map, _cartesian, _power, _sweep, _timing)
     written = []
     for name, make in zip(FIGURES, makers, strict=True):
         fig = make(plt, robot, comparisons, sweep)
@@ -185,6 +185,44 @@ def _sweep(plt: Any, robot: Robot, comparisons: list[Comparison], sweep: SweepRe
     axes[2].set_ylabel("measured supply power (W)")
     axes[2].set_title(f"measured against eq. 7: r = {sweep.correlation:.5f}")
     axes[2].legend(fontsize=7)
+    return fig
+
+
+def _timing(plt: Any, robot: Robot, comparisons: list[Comparison], sweep: SweepResult) -> Any:
+    """The optimal timing: joint velocities of the compared motions on one time axis with the
+    velocity limit, and the supply power the analyzer measured beside the model's prediction."""
+    from host.energy import electrical
+
+    c = comparisons[-1]  # the one with the most time: where timing choices show
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.2), dpi=110, sharex=True)
+    vmax = robot.limits.velocity_rad_s
+    window = c.window_s
+    for m, s in zip(c.motions, c.samples, strict=True):
+        style = _style(m.method)
+        traj = m.trajectory
+        label = f"{m.method} ({traj.duration_s:.2f} s)"
+        for j, ax in enumerate(axes[:2]):
+            ax.plot(traj.t, traj.qd[:, j], color=style["color"], ls=style["ls"], lw=1.8, label=label)
+        when = (s.reading_tick - s.start_tick) / s.rate_hz
+        axes[2].step(when, s.reading_power, where="post", color=style["color"], ls=style["ls"], lw=1.6,
+                     label=f"{m.method} measured")  # fmt: skip
+        e = electrical(robot, traj.q, traj.qd, traj.qdd)
+        axes[2].plot(traj.t, e.supply_w, color=style["color"], lw=0.8, alpha=0.7)
+    for j, ax in enumerate(axes[:2]):
+        ax.axhline(vmax, color="0.4", lw=0.8, ls=":")
+        ax.axhline(-vmax, color="0.4", lw=0.8, ls=":", label=f"velocity limit ±{vmax:g} rad/s")
+        ax.set_ylabel(f"θ{j + 1} velocity (rad/s)")
+    axes[0].set_title(
+        f"Timing of the motions (deadline {c.deadline_s:.2f} s, acceleration ≤ "
+        f"{c.settings.get('acceleration_limit_rad_s2', 0):g} rad/s²)",
+        fontsize=9,
+    )
+    axes[0].legend(fontsize=7, loc="best")
+    axes[2].axvspan(0, window, color="0.92", zorder=0, label=f"energy window ({window:.2f} s)")
+    axes[2].set_ylabel("supply power (W)")
+    axes[2].set_xlabel("time from the start (s); thin lines: the energy model's prediction")
+    axes[2].legend(fontsize=7, loc="upper right")
+    axes[2].set_xlim(-MARGIN * window, (1 + MARGIN) * window)
     return fig
 
 

@@ -37,7 +37,7 @@ from host.trajectory import Trajectory, from_path
 from host.window import window_for
 from protocol.robot import Robot
 
-__all__ = ["MOTION_METHODS", "OPTIMAL", "Candidate", "OptimalMotion", "optimal_motion"]
+__all__ = ["MOTION_METHODS", "OPTIMAL", "Candidate", "OptimalMotion", "optimal_motion", "time_optimally"]
 
 GRID_METHODS = tuple(METHODS)  # the candidates' planners
 OPTIMAL = "optimal"  # the method name of this module's motion
@@ -233,6 +233,19 @@ def _time(
         tolerance_j=1e-6 if stations >= FINAL_STATIONS else 1e-5,
         clock=clock,
     )
+
+
+def time_optimally(
+    robot: Robot, trajectory: Trajectory, *, acceleration_limit: float, deadline_s: float, window_s: float
+) -> TimeScaling:
+    """``trajectory``'s path (its positions' trace) timed for the least supply energy over
+    ``window_s``, arriving by ``deadline_s``: what a path is worth once its timing is optimal, e.g. the
+    paper's path, to tell what its own timing costs from what its geometry does. Raises as
+    :func:`host.timing.optimal_timing`."""
+    return _time(
+        robot, trajectory.q, acceleration_limit=acceleration_limit, deadline_s=deadline_s, window_s=window_s,
+        stations=FINAL_STATIONS, rounds=3, clock=time.perf_counter,
+    )  # fmt: skip
 
 
 def optimal_motion(

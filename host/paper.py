@@ -70,8 +70,13 @@ def torque_squared(robot: Robot, traj: Any) -> float:
 
 
 def savings(robot: Robot, acceleration_limit: float) -> tuple[list[Comparison], dict[str, Any]]:
-    """(b): the V-path against linear at the straight path's deadline, and the exact optimum against
-    linear at its own (longer) duration; each pair measured by the rig over one window."""
+    """(b) on the rig, each set of motions measured over one window: at the straight path's deadline
+    the V-path (the paper's Fig. 8a) and the energy-optimal motion against linear; at the paper's
+    exact path's own (longer) duration the exact path and the energy-optimal motion against linear;
+    and how far the paper's method is from the optimum, split into what its timing costs (its path
+    timed for the least energy, by the model) and what its geometry does."""
+    from host.optimal import time_optimally
+
     grid = Grid.for_robot(robot, "1")
     start, goal = grid.index_of(("0", "0"), "start"), grid.index_of(("90", "0"), "goal")
 
@@ -82,13 +87,18 @@ def savings(robot: Robot, acceleration_limit: float) -> tuple[list[Comparison], 
         with VirtualController(robot) as controller:
             return experiment.run(controller)
 
-    equal = compare(["equal-time", "linear"], None)
+    equal = compare(["equal-time", "optimal", "linear"], None)
     exact = Experiment(robot, grid, start, goal, ["exact"], acceleration_limit=acceleration_limit)
-    free = compare(["exact", "linear"], exact.motions[0].trajectory.duration_s)
+    free = compare(["exact", "optimal", "linear"], exact.motions[0].trajectory.duration_s)
     out: dict[str, Any] = {}
     for comparison, label in ((equal, "equal_duration"), (free, "free_duration")):
-        main, lin = comparison.summaries
-        motion, lin_motion = comparison.motions
+        by = {
+            s.method: (s, m, p)
+            for s, m, p in zip(comparison.summaries, comparison.motions, comparison.predicted, strict=True)
+        }
+        main, motion, _ = by[comparison.methods[0]]
+        opt, opt_motion, opt_predicted = by["optimal"]
+        lin, lin_motion, _ = by["linear"]
         out[label] = {
             "torque_squared_saving_pct": 100
             * (1 - torque_squared(robot, motion.trajectory) / torque_squared(robot, lin_motion.trajectory)),
@@ -97,6 +107,7 @@ def savings(robot: Robot, acceleration_limit: float) -> tuple[list[Comparison], 
             "linear_moves": lin_motion.moves,
             "duration_s": main.duration_s,
             "linear_duration_s": lin.duration_s,
+            "deadline_s": comparison.deadline_s,
             "window_s": main.window_s,
             "supply_saving_pct": 100 * (1 - main.energy_j / lin.energy_j),
             "copper_saving_pct": 100 * (1 - main.copper_loss_j / lin.copper_loss_j),
@@ -104,7 +115,40 @@ def savings(robot: Robot, acceleration_limit: float) -> tuple[list[Comparison], 
             "linear_energy_j": lin.energy_j,
             "copper_loss_j": main.copper_loss_j,
             "linear_copper_loss_j": lin.copper_loss_j,
+            "optimal": {
+                "energy_j": opt.energy_j,
+                "predicted_energy_j": opt_predicted.supply_j,
+                "duration_s": opt.duration_s,
+                "supply_saving_pct": 100 * (1 - opt.energy_j / lin.energy_j),
+                "copper_saving_pct": 100 * (1 - opt.copper_loss_j / lin.copper_loss_j),
+                "chosen": opt_motion.optimal.chosen if opt_motion.optimal is not None else None,
+            },
         }
+    # the paper's method against the optimum, at its own deadline: timing vs geometry (the model's
+    # figures, which the rig confirms for these motions to a few tenths of a percent)
+    paper_summary, paper_motion, paper_predicted = free.summaries[0], free.motions[0], free.predicted[0]
+    opt_predicted = free.predicted[1]
+    timed = time_optimally(
+        robot,
+        paper_motion.trajectory,
+        acceleration_limit=acceleration_limit,
+        deadline_s=free.deadline_s,
+        window_s=free.window_s,
+    )
+    above = paper_predicted.supply_j - opt_predicted.supply_j
+    timing = paper_predicted.supply_j - timed.energy.supply_j
+    out["paper_gap"] = {
+        "method": paper_summary.method,
+        "deadline_s": free.deadline_s,
+        "window_s": free.window_s,
+        "paper_j": paper_predicted.supply_j,
+        "paper_timed_optimally_j": timed.energy.supply_j,
+        "paper_timed_optimally_duration_s": timed.trajectory.duration_s,
+        "optimal_j": opt_predicted.supply_j,
+        "above_optimum_pct": 100 * above / opt_predicted.supply_j,
+        "timing_pct": 100 * timing / opt_predicted.supply_j,
+        "geometry_pct": 100 * (above - timing) / opt_predicted.supply_j,
+    }
     return [equal, free], out
 
 
@@ -198,6 +242,10 @@ def render(doc: dict[str, Any]) -> str:
     equal_label = f"(b) saving against linear, equal duration (V-path, {eq['moves']} moves)"
     free_label = f"    saving against linear, free duration ({free['method']}, {free['moves']} moves)"
     sweep_label = f"(c) pose sweep vs eq. 7 (Fig. 3), {c['step_deg']:g}° grid"
+    optimal_eq_label = "    energy-optimal motion, the same deadline"
+    optimal_free_label = "    energy-optimal motion, the same deadline"
+    gap = b["paper_gap"]
+    gap_label = f"    the paper's method ({gap['method']}) above the optimum"
     lines = [
         f"The paper's experiments at {doc['velocity_limit_rad_s']:g} rad/s, acceleration limit "
         f"{doc['acceleration_limit_rad_s2']:g} rad/s²",
@@ -209,9 +257,21 @@ def render(doc: dict[str, Any]) -> str:
         f"{equal_label:<58}{b['paper_pct']:>7g}%  "
         f"{eq['supply_saving_pct']:.1f}% of supply energy, {eq['copper_saving_pct']:.1f}% of copper loss "
         f"({eq['duration_s']:.2f} s vs {eq['linear_duration_s']:.2f} s)",
+        f"{optimal_eq_label:<58}{'—':>8}  "
+        f"{eq['optimal']['supply_saving_pct']:.1f}% of supply energy, "
+        f"{eq['optimal']['copper_saving_pct']:.1f}% of copper loss ({eq['optimal']['duration_s']:.2f} s vs "
+        f"{eq['linear_duration_s']:.2f} s, window {eq['window_s']:.2f} s)",
         f"{free_label:<58}{'—':>8}  "
         f"{free['supply_saving_pct']:.1f}% of supply energy, {free['copper_saving_pct']:.1f}% of copper loss "
         f"({free['duration_s']:.2f} s vs {free['linear_duration_s']:.2f} s)",
+        f"{optimal_free_label:<58}{'—':>8}  "
+        f"{free['optimal']['supply_saving_pct']:.1f}% of supply energy, "
+        f"{free['optimal']['copper_saving_pct']:.1f}% of copper loss "
+        f"({free['optimal']['duration_s']:.2f} s vs "
+        f"{free['linear_duration_s']:.2f} s, window {free['window_s']:.2f} s)",
+        f"{gap_label:<58}{'—':>8}  "
+        f"{gap['above_optimum_pct']:.1f}% more supply energy: {gap['timing_pct']:.1f} points its timing, "
+        f"{gap['geometry_pct']:.1f} its path (model)",
         f"{'    ∫|τ|² of the arm along the trajectories (model)':<58}{'—':>8}  "
         f"equal duration {eq['torque_squared_saving_pct']:.1f}%, free duration "
         f"{free['torque_squared_saving_pct']:.1f}%",
@@ -232,6 +292,17 @@ def render(doc: dict[str, Any]) -> str:
         "board; ours are stated here. The arm's "
         f"∫|τ|² along our trajectories {_change(eq['torque_squared_saving_pct'])} (equal duration): "
         "it depends on the timing law (ours: the same FIR smoothing for every path).",
+        f"(b) The energy-optimal motion saves {eq['optimal']['supply_saving_pct']:.1f}% of the supply energy "
+        f"at the straight path's deadline, "
+        f"{eq['optimal']['supply_saving_pct'] - eq['supply_saving_pct']:.1f} "
+        f"points more than the V-path: most of the paper's 'future work' is timing. At the exact path's own "
+        f"{gap['deadline_s']:.2f} s the paper's method spends {gap['above_optimum_pct']:.1f}% more than the "
+        f"optimum: {gap['timing_pct']:.1f} points of that are its timing (every move at the velocity limit; "
+        f"the same path timed for the least energy spends {gap['paper_timed_optimally_j']:.4f} J) and "
+        f"{gap['geometry_pct']:.1f} its path's geometry. Given {gap['deadline_s']:.2f} s the optimum arrives "
+        f"after {free['optimal']['duration_s']:.2f} s and saves about the same joules as by "
+        f"{eq['optimal']['duration_s']:.2f} s; over the longer window (the board's draw) they are a smaller "
+        "share.",
         f"(c) The simulated sweep has no mechanical noise, so r = {c['correlation']:.5f}; the offset, "
         f"{c['offset_w']:.3f} W, is the board's draw (the paper's measured map showed an offset too).",
     ]

@@ -14,8 +14,8 @@ Layout of a recording (application ``armsim``, a fresh UUID as recording id for 
   grid path, ``map/executed/<method>``, the telemetered one;
 - ``paths/<method>/…`` — time series, each with a static ``SeriesLines`` naming it for the legend
   ("equal-time θ1"): ``position/θk``, ``planned/θk``, ``velocity/θk``, ``current/θk``, ``torque/θk``
-  (from current through the actuator's torque constant), ``supply_power``, ``analyzer/power``,
-  ``analyzer/energy``;
+  (from current by the gearbox law: η driving, 1/η back-driven), ``supply_power``, ``analyzer/power``,
+  ``analyzer/energy``, ``predicted/power`` (the host's energy model along the streamed motion);
 - ``events/<method>`` — what the host saw of the path as a text log at its ticks (the stream's start
   and end, setpoints submitted, applied and retransmitted, gaps in telemetry, the energy window, and
   the controller's own event log where the samples carry one);
@@ -70,6 +70,8 @@ from host.streaming import PathSamples, summarize
 if TYPE_CHECKING:
     from host.experiment import Comparison
     from host.report import Report
+    from host.trajectory import Trajectory
+    from protocol.robot import Robot
 
 __all__ = [
     "FORMAT",
@@ -268,7 +270,8 @@ def blueprint(methods: Sequence[str]) -> rrb.Blueprint:
                 ),
                 rrb.TimeSeriesView(
                     origin="paths",
-                    contents=[f"paths/{m}/analyzer/power" for m in methods],
+                    contents=[f"paths/{m}/analyzer/power" for m in methods]
+                    + [f"paths/{m}/predicted/power" for m in methods],
                     name="supply power (W)",
                 ),
                 rrb.TimeSeriesView(
@@ -347,13 +350,13 @@ def _log_recording(rec: rr.RecordingStream, result: Comparison, recording_id: st
     rec.send_recording_name(f"armsim ({s1:g}°, {s2:g}°) → ({g1:g}°, {g2:g}°): {', '.join(methods)}")
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     _log_map(rec, result)
-    act = result.robot.actuator
-    k_torque = act.gear_ratio * act.efficiency * act.torque_constant_nm_per_a
     clocks = _clocks(result.samples)
     digests: list[str] = []
+    streamed = {m.method: m for m in result.motions}
     for k, (s, clock) in enumerate(zip(result.samples, clocks, strict=True)):
         colour = _COLOURS[k % len(_COLOURS)]
-        _log_series(rec, s, clock, colour, k_torque)
+        motion = streamed.get(s.method)
+        _log_series(rec, s, clock, colour, result.robot, motion.trajectory if motion is not None else None)
         _log_arm(rec, result.robot, s, clock, colour)
         _log_events(rec, s, clock)
         block = _sample_block(s)
@@ -430,8 +433,18 @@ def _shade(colour: tuple[int, int, int], joint: int) -> tuple[int, int, int]:
 
 
 def _log_series(
-    rec: rr.RecordingStream, s: PathSamples, clock: _Clock, colour: tuple[int, int, int], k_torque: float
+    rec: rr.RecordingStream,
+    s: PathSamples,
+    clock: _Clock,
+    colour: tuple[int, int, int],
+    robot: Robot,
+    trajectory: Trajectory | None,
 ) -> None:
+    """The path's time series; ``trajectory`` (what was streamed) gives the energy model's predicted
+    supply power beside the analyzer's."""
+    from host.energy import electrical, gearbox_efficiency
+
+    act = robot.actuator
     base, m = f"paths/{s.method}", s.method
 
     def series(
@@ -453,13 +466,37 @@ def _log_series(
         series(f"{base}/planned/{joint}", f"{m} {joint} planned", planned, s.planned_q[plan, j], tint, 1.0)
         series(f"{base}/velocity/{joint}", f"{m} {joint} velocity", telemetry, s.velocity[:, j], tint, 2.0)
         series(f"{base}/current/{joint}", f"{m} {joint} current", telemetry, s.current[:, j], tint, 2.0)
-        series(
-            f"{base}/torque/{joint}", f"{m} {joint} torque", telemetry, s.current[:, j] * k_torque, tint, 2.0
+        # the joint torque of the telemetered current, by the gearbox law (η driving, 1/η back-driven)
+        current, speed = s.current[:, j], s.velocity[:, j]
+        torque = (
+            act.gear_ratio * act.torque_constant_nm_per_a * current * gearbox_efficiency(act, current, speed)
         )
+        series(f"{base}/torque/{joint}", f"{m} {joint} torque", telemetry, torque, tint, 2.0)
     power = np.nan_to_num(np.asarray(s.supply_power, dtype=np.float64))
     series(f"{base}/supply_power", f"{m} supply power (telemetry)", telemetry, power, colour, 1.0)
     series(f"{base}/analyzer/power", f"{m} supply power", s.reading_tick, s.reading_power, colour, 2.0)
     series(f"{base}/analyzer/energy", f"{m} supply energy", s.reading_tick, s.reading_energy, colour, 2.0)
+    if trajectory is not None and len(planned):
+        # the model's supply power along the motion, then holding at its end until the window closes
+        ticks = np.arange(s.start_tick, s.window_end_tick + 1, max(1, round(s.rate_hz / trajectory.rate_hz)))
+        t = (ticks - s.start_tick) / s.rate_hz
+        k = np.minimum(np.round(t * trajectory.rate_hz).astype(np.int64), len(trajectory.t) - 1)
+        moving = t <= trajectory.duration_s
+        q, qd, qdd = (
+            trajectory.q[k],
+            np.where(moving[:, None], trajectory.qd[k], 0.0),
+            np.where(moving[:, None], trajectory.qdd[k], 0.0),
+        )
+        predicted = electrical(robot, q, qd, qdd).supply_w
+        step = max(1, round(period / max(1.0, s.rate_hz / trajectory.rate_hz)))
+        series(
+            f"{base}/predicted/power",
+            f"{m} supply power (model)",
+            ticks[::step],
+            predicted[::step],
+            colour,
+            1.0,
+        )
 
 
 def _log_arm(
