@@ -74,7 +74,7 @@ def stream_rate(host_link: Transport, device_link: Transport, seconds: float) ->
 
 def can_limit() -> float:
     """Setpoints/s a 1 Mbit/s classic CAN bus carries for a 3-joint setpoint (4 frames of 8 bytes,
-    11-bit ids; 111–135 µs per frame with stuffing, ANCHORS.md): the worst case."""
+    11-bit ids; 111–135 µs per frame with stuffing, docs/REFERENCES.md): the worst case."""
     frames = len(to_frames(SAMPLE, 1, 0))
     return 1.0 / (frames * 135e-6)
 

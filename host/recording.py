@@ -92,7 +92,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-FORMAT = "armsim-recording/2"  # what the blocks below mean; part of every digest
+FORMAT = "armsim-recording/3"  # what the blocks below mean; part of every digest
 APPLICATION_ID = "armsim"
 PATH_GAP_S = 0.25  # between paths streamed to different controllers, on sim_time (s)
 FLUSH_TIMEOUT_S = 60.0  # the SDK's in-memory encoder has this long to finish (s)
@@ -110,6 +110,7 @@ _SCALARS = {
     "submitted": np.int64,
     "applied": np.int64,
     "retransmissions": np.int64,
+    "tracking_bound_rad": np.float64,
 }
 _ARRAYS = {
     "planned_t": np.float64,
@@ -122,6 +123,7 @@ _ARRAYS = {
     "reading_tick": np.int64,
     "reading_power": np.float64,
     "reading_energy": np.float64,
+    "saturated": np.uint8,
 }
 # Text log levels, as the viewer colours them.
 INFO, WARN, ERROR = (

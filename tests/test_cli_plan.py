@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import re
 import subprocess
 import sys
@@ -47,7 +48,9 @@ def test_plan_json(capsys: pytest.CaptureFixture[str], method: str, moves: int, 
 
 def test_plan_summary_and_output_file(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     target = tmp_path / "plan.json"
-    code, out, _ = run_cli(capsys, "plan", "--start", "0,0", "--goal", "90,0", "--output", str(target))
+    code, out, _ = run_cli(
+        capsys, "plan", "--start", "0,0", "--goal", "90,0", "--method", "exact", "--output", str(target)
+    )
     assert code == 0
     assert "moves            114" in out and "0.037809" in out and "(57°, 57°)" in out
     assert "22.9% less" in out  # against the linear path's 0.049056
@@ -66,11 +69,42 @@ def test_output_is_written_after_the_result_is_printed(
     monkeypatch.setattr("host.cli.plan.write_json_file", disk_full)
     target = tmp_path / "plan.json"
     code, out, err = run_cli(
-        capsys, "plan", "--start", "0,0", "--goal", "90,0", "--json", "--output", str(target)
+        capsys,
+        "plan",
+        "--start",
+        "0,0",
+        "--goal",
+        "90,0",
+        "--method",
+        "exact",
+        "--json",
+        "--output",
+        str(target),
     )
     assert code == 1 and json.loads(out)["moves"] == 114
     assert err == f"error: --output: cannot write {target}: No space left on device\n"
     assert not target.exists()
+
+
+def test_the_default_is_the_optimal_motion(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """Without --method, plan gives the motion of least predicted supply energy: not above the
+    straight line, timed either way, and at the goal by the straight line's duration."""
+    target = tmp_path / "optimal.json"
+    code, out, err = run_cli(
+        capsys, "plan", "--start", "0,0", "--goal", "90,0", "--json", "--output", str(target)
+    )
+    assert code == 0 and err == ""
+    doc = json.loads(out)
+    assert doc["method"] == "optimal" and doc["start_deg"] == [0.0, 0.0] and doc["goal_deg"] == [90.0, 0.0]
+    assert doc["energy_j"] <= doc["linear_optimal_j"] <= doc["baseline_j"]
+    assert doc["saving_pct"] == pytest.approx(100 * (1 - doc["energy_j"] / doc["baseline_j"]))
+    assert doc["duration_s"] <= doc["deadline_s"] < doc["window_s"]
+    written = json.loads(target.read_text())["trajectory"]
+    q = written["q_rad"]
+    assert q[0] == pytest.approx([0.0, 0.0], abs=1e-12) and q[-1] == pytest.approx([math.pi / 2, 0.0])
+    code, text, _ = run_cli(capsys, "plan", "--start", "0,0", "--goal", "90,0")
+    assert code == 0 and text.startswith("optimal motion (0°, 0°) → (90°, 0°)")
+    assert f"{doc['energy_j']:.4f} J predicted" in text and "less" in text
 
 
 def test_plan_other_step(capsys: pytest.CaptureFixture[str]) -> None:
@@ -143,7 +177,7 @@ def test_debug_shows_traceback() -> None:
 
 
 def test_module_and_console_script_entry_points() -> None:
-    args = ["plan", "--start", "0,0", "--goal", "90,0", "--json"]
+    args = ["plan", "--start", "0,0", "--goal", "90,0", "--method", "exact", "--json"]
     via_module = subprocess.run(
         [sys.executable, "-m", "host", *args], capture_output=True, text=True, check=True
     )

@@ -63,6 +63,27 @@ def test_run_reports_every_path(recorded: tuple[dict[str, object], Path]) -> Non
     assert paths[0]["copper_loss_j"] < paths[1]["copper_loss_j"]  # …and its copper loss is what falls
 
 
+def test_the_default_motion_saves_what_the_model_says_over_one_window(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """The defaults on the paper's move: the energy-optimal motion against the straight line, both
+    measured by the analyzer over one window; the saving the model predicted is the one measured,
+    every path's prediction within 1% of its measurement, the arm within its tracking bound."""
+    doc = run_json(capsys, "--start", "0,0", "--goal", "90,0", "--compare", "linear")
+    paths = doc["paths"]
+    assert isinstance(paths, list) and [p["method"] for p in paths] == ["optimal", "linear"]
+    assert {p["window_s"] for p in paths} == {doc["window_s"]}
+    assert doc["window_s"] == pytest.approx(1.25) and doc["deadline_s"] == pytest.approx(
+        paths[1]["duration_s"]
+    )
+    for p in paths:
+        assert p["tracking_ok"] is True and p["saturated_s"] == 0.0 and p["arrives_by_deadline"]
+        assert abs(p["prediction_error_pct"]) < 1.0, p["method"]
+    predicted = 100 * (1 - paths[0]["predicted_energy_j"] / paths[1]["predicted_energy_j"])
+    assert doc["saving_pct"] == pytest.approx(predicted, abs=0.5)
+    assert doc["saving_pct"] >= 5.0
+
+
 def test_same_figures_over_a_pty(
     capsys: pytest.CaptureFixture[str], recorded: tuple[dict[str, object], Path]
 ) -> None:

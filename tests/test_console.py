@@ -151,7 +151,7 @@ def test_a_terminal_that_cannot_encode_gets_ascii() -> None:
         [*HOST, "plan", "--start", "0,0", "--goal", "90,0"], capture_output=True, env=env, check=True
     )
     text = out.stdout.decode("ascii")
-    assert "(0 deg, 0 deg) -> (90 deg, 0 deg)" in text and "th2" in text
+    assert "(0 deg, 0 deg) -> (90 deg, 0 deg)" in text and "<= 20 rad/s^2" in text
 
 
 def test_a_negative_angle_is_a_value_not_an_option(capsys: pytest.CaptureFixture[str]) -> None:

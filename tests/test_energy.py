@@ -103,7 +103,7 @@ def test_window_and_analyzer_constants_are_the_rigs() -> None:
     assert window_for(0.85) == pytest.approx(1.05)
     assert window_for(1.05) == pytest.approx(1.25)  # exactly whole: not one more update
     assert window_for(0.0) == pytest.approx(HOLD_S)
-    with pytest.raises(ValueError, match="duration"):
+    with pytest.raises(ValueError, match=r"deadline must be a finite number of seconds ≥ 0, got -1\.0"):
         window_for(-1.0)
 
 

@@ -15,8 +15,10 @@ from rig_energy import measured_energy
 from host.energy import check_trajectory
 from host.errors import MotionInfeasibleError
 from host.grid import Grid
-from host.optimal import OptimalMotion, optimal_motion
+from host.optimal import OptimalMotion, optimal_motion, time_optimally
+from host.planning import plan
 from host.powermap import power_map
+from host.trajectory import from_path
 from host.window import window_for
 from protocol.robot import Robot
 
@@ -99,6 +101,30 @@ def test_never_above_the_optimally_timed_straight_line(
     assert np.all(traj.qd[[0, -1]] == 0) and np.all(traj.qdd[[0, -1]] == 0)
 
 
+@pytest.mark.parametrize(("start", "goal"), MOVES, ids=[f"{s}->{g}" for s, g in MOVES])
+def test_on_the_rig_never_above_the_optimally_timed_straight_line(
+    robot: Robot, grid_1deg: Grid, costs: np.ndarray, start: tuple[int, int], goal: tuple[int, int]
+) -> None:
+    """The judge is the rig's power analyzer, not the model the motion was chosen by: over the
+    comparison's window the default motion spends no more than the straight line timed for the least
+    energy (and less than the straight line as the paper times it), arriving by the deadline."""
+    m = motion(robot, grid_1deg, costs, start, goal)
+    assert m.trajectory.duration_s <= m.deadline_s
+    start_i, goal_i = grid_1deg.index_of(start, "start"), grid_1deg.index_of(goal, "goal")
+    straight = plan(
+        costs, grid_1deg, start_i, goal_i, "linear", velocity_limit_rad_s=robot.limits.velocity_rad_s
+    )
+    baseline = from_path(
+        np.radians(straight.path_deg), velocity_limit=robot.limits.velocity_rad_s, acceleration_limit=20.0
+    )
+    timed = time_optimally(
+        robot, baseline, acceleration_limit=20.0, deadline_s=m.deadline_s, window_s=m.window_s
+    )
+    ours = measured_energy(robot, m.trajectory, m.window_s)
+    assert ours <= measured_energy(robot, timed.trajectory, m.window_s) + 1e-6
+    assert ours < measured_energy(robot, baseline, m.window_s)
+
+
 def test_more_time_never_saves_less(robot: Robot, grid_1deg: Grid, costs: np.ndarray) -> None:
     """With a later deadline the motion may take longer where that pays, never losing what it saved
     (in joules: the window grows with the deadline, so the same joules are a smaller percentage)."""
@@ -109,6 +135,34 @@ def test_more_time_never_saves_less(robot: Robot, grid_1deg: Grid, costs: np.nda
         assert m.trajectory.duration_s <= deadline
         saved.append(m.baseline_j - m.energy.supply_j)
     assert all(later >= earlier - 2e-5 for earlier, later in itertools.pairwise(saved))
+
+
+@pytest.mark.parametrize(("start", "goal"), [((90, 0), (0, 0)), ((0, -45), (0, 45))])
+def test_on_the_rig_a_later_deadline_saves_more_where_the_start_is_cheaper_to_hold(
+    robot: Robot, grid_1deg: Grid, costs: np.ndarray, start: tuple[int, int], goal: tuple[int, int]
+) -> None:
+    """Where the goal costs more to hold than the poses before it, a motion allowed to arrive later
+    stays there longer and arrives just in time; the straight line, arriving at its own pace, holds
+    the goal for the rest of the window. Measured on the rig's analyzer, the saving grows."""
+    saving = []
+    for factor in (1.0, 1.5, 2.0):
+        first = motion(robot, grid_1deg, costs, start, goal)
+        m = motion(robot, grid_1deg, costs, start, goal, deadline_s=first.deadline_s * factor)
+        assert m.trajectory.duration_s <= m.deadline_s
+        start_i, goal_i = grid_1deg.index_of(start, "start"), grid_1deg.index_of(goal, "goal")
+        straight = plan(
+            costs, grid_1deg, start_i, goal_i, "linear", velocity_limit_rad_s=robot.limits.velocity_rad_s
+        )
+        baseline = from_path(
+            np.radians(straight.path_deg), velocity_limit=robot.limits.velocity_rad_s, acceleration_limit=20.0
+        )
+        ours, theirs = (
+            measured_energy(robot, m.trajectory, m.window_s),
+            measured_energy(robot, baseline, m.window_s),
+        )
+        saving.append(100 * (1 - ours / theirs))
+    assert saving[0] > 2.0
+    assert all(later > earlier + 2.0 for earlier, later in itertools.pairwise(saving)), saving
 
 
 def test_start_at_the_goal_holds_still(robot: Robot, grid_1deg: Grid, costs: np.ndarray) -> None:

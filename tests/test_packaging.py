@@ -102,7 +102,7 @@ def test_python_search_finds_the_minimum(case) -> None:
 
 
 def test_python_search_on_the_paper_move(robot: Robot, grid_1deg: Grid) -> None:
-    # The figures the README prints for `armhost plan --start 0,0 --goal 90,0` (and NOTES.md's cost).
+    # The figures the README prints for `armhost plan … --method exact` (and docs/REFERENCES.md's cost).
     costs = power_map(robot, grid_1deg)
     start, goal = grid_1deg.index_of(("0", "0"), "s"), grid_1deg.index_of(("90", "0"), "g")
     path, cost, expanded = search(costs, start, goal, kernel="python")
@@ -257,7 +257,8 @@ WITHOUT_POSIX = """
     results = {}
     for name, main, argv in (
         ("run", host, ["run", "--start", "0,0", "--goal", "10,0", "--method", "linear", "--json"]),
-        ("plan", host, ["plan", "--start", "0,0", "--goal", "90,0", "--json", "--output", "plan.json"]),
+        ("plan", host, ["plan", "--start", "0,0", "--goal", "90,0", "--method", "exact", "--json",
+                        "--output", "plan.json"]),
         ("serve", device, ["serve", "--can", "virtual:no-posix", "--lockstep", "--duration", "0.05",
                            "--status-every", "0"]),
     ):

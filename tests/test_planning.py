@@ -146,7 +146,7 @@ def test_linear_is_a_straight_valid_path(case) -> None:
     assert np.all(np.abs(path - ideal) <= 0.5 + 1e-12)
 
 
-# --- the paper's move, (0°, 0°) → (90°, 0°) at 1° (NOTES.md gives the independent figures) -----------
+# --- the paper's move, (0°, 0°) → (90°, 0°) at 1° (docs/REFERENCES.md gives the figures) -----------
 
 
 def paper_move(robot: Robot, method: str) -> PlanResult:

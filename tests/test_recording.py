@@ -185,7 +185,7 @@ def test_every_series_is_named_for_its_method(recording: tuple[Path, str]) -> No
     path, _ = recording
     static = static_columns(path)
     series = {entity for entity, batch in chunks(path) if "Scalars:scalars" in batch.schema.names}
-    assert len(series) == 2 * (5 * 3 + 3)
+    assert len(series) == 2 * (5 * 3 + 4)
     names = {}
     for entity in series:
         (name,) = static[entity]["SeriesLines:names"]
@@ -194,6 +194,33 @@ def test_every_series_is_named_for_its_method(recording: tuple[Path, str]) -> No
         names[entity] = name
     assert len(set(names.values())) == len(names)  # no two lines share a label
     assert names["/paths/linear/position/θ1"] == "linear θ1"
+
+
+def test_the_predicted_power_integrates_to_the_predicted_energy(
+    comparison: Comparison, recording: tuple[Path, str]
+) -> None:
+    """The model's supply power, recorded beside the analyzer's, integrates over the window to the
+    energy the comparison predicted, and so to within 1% of what the analyzer measured."""
+    path, _ = recording
+    for motion, predicted, summary in zip(
+        comparison.motions, comparison.predicted, comparison.summaries, strict=True
+    ):
+        times: list[np.ndarray] = []
+        values: list[np.ndarray] = []
+        for entity, batch in chunks(path):
+            if (
+                entity == f"/paths/{motion.method}/predicted/power"
+                and "Scalars:scalars" in batch.schema.names
+            ):
+                times.append(ns(batch, "sim_time"))
+                values.append(np.concatenate(batch.column("Scalars:scalars").to_pylist()))
+        t, w = np.concatenate(times) * 1e-9, np.concatenate(values)
+        order = np.argsort(t)
+        t, w = t[order], w[order]
+        assert t[-1] - t[0] == pytest.approx(comparison.window_s, abs=0.011)
+        energy = float(np.sum(0.5 * (w[1:] + w[:-1]) * np.diff(t)))
+        assert energy == pytest.approx(predicted.supply_j, rel=0.005), motion.method
+        assert energy == pytest.approx(summary.energy_j, rel=0.01), motion.method
 
 
 def test_every_run_gets_its_own_recording_id(comparison: Comparison, tmp_path: Path) -> None:
@@ -628,18 +655,27 @@ def test_record_sends_the_run_to_a_viewer(comparison: Comparison, tmp_path: Path
             assert server.poll() is None and time.monotonic() < deadline
             time.sleep(0.1)
         recording_id = record(None, comparison, connect=f"rerun+http://127.0.0.1:{port}/proxy")
-        deadline = time.monotonic() + 30
-        while not (saved.exists() and saved.stat().st_size > 100_000) and time.monotonic() < deadline:
-            time.sleep(0.1)
+        wanted = {f"/paths/{s.method}/samples" for s in comparison.samples} | {"/run", "/run/complete"}
+        deadline = time.monotonic() + 60
+        ids: list[str] = []
+        received: set[str] = set()
+        while not (wanted <= received) and time.monotonic() < deadline:
+            time.sleep(0.2)  # the server writes what it receives as it comes: read until it is all there
+            if not saved.exists():
+                continue
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # the server's file has no footer yet
+                try:
+                    reader = rr.chunk.RrdReader(str(saved))
+                    ids = [r.recording_id for r in reader.recordings()]
+                    received = {str(c.entity_path) for c in reader.stream()}
+                except Exception:  # a chunk half written: read again
+                    continue
     finally:
         server.send_signal(signal.SIGINT)
         server.wait(timeout=30)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the server's file has no footer
-        reader = rr.chunk.RrdReader(str(saved))
-        assert [r.recording_id for r in reader.recordings()] == [recording_id]
-        received = {str(c.entity_path) for c in reader.stream()}
-    assert {f"/paths/{s.method}/samples" for s in comparison.samples} | {"/run", "/run/complete"} <= received
+    assert ids == [recording_id]
+    assert wanted <= received
 
 
 def test_an_unreachable_viewer_is_one_error(comparison: Comparison) -> None:

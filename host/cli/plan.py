@@ -144,8 +144,9 @@ def _optimal(args: argparse.Namespace, robot: Robot, grid: Grid, costs: np.ndarr
     payload: dict[str, object] = {
         "method": OPTIMAL,
         "robot": robot.name,
-        "start_deg": [float(v) for v in np.degrees(traj.q[0])],
-        "goal_deg": [float(v) for v in np.degrees(traj.q[-1])],
+        "start_deg": [float(v) for v in grid.degrees_of(np.array([start]))[0]],
+        "goal_deg": [float(v) for v in grid.degrees_of(np.array([goal]))[0]],
+        "step_deg": grid.step_deg,
         "velocity_limit_rad_s": robot.limits.velocity_rad_s,
         "acceleration_limit_rad_s2": args.acceleration_limit,
         **found.to_json(),
