@@ -242,8 +242,8 @@ def render(doc: dict[str, Any]) -> str:
     equal_label = f"(b) saving against linear, equal duration (V-path, {eq['moves']} moves)"
     free_label = f"    saving against linear, free duration ({free['method']}, {free['moves']} moves)"
     sweep_label = f"(c) pose sweep vs eq. 7 (Fig. 3), {c['step_deg']:g}° grid"
-    optimal_eq_label = "    energy-optimal motion, the same deadline"
-    optimal_free_label = "    energy-optimal motion, the same deadline"
+    optimal_eq_label = "    energy-optimal motion, by the V-path's deadline"
+    optimal_free_label = f"    energy-optimal motion, by the {free['method']} path's deadline"
     gap = b["paper_gap"]
     gap_label = f"    the paper's method ({gap['method']}) above the optimum"
     lines = [

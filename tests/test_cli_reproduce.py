@@ -48,6 +48,29 @@ def reproduced(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any]
     return json.loads(out.stdout), directory
 
 
+def test_the_energy_optimal_motion_beside_the_papers(reproduced: tuple[dict[str, Any], Path]) -> None:
+    """(b) on the rig: the energy-optimal motion against linear over each comparison's one window,
+    saving more than the paper's method does at the same deadline; and the paper's method's distance
+    from the optimum split into its timing and its path, the parts adding up to the whole."""
+    doc, _ = reproduced
+    b = doc["b_energy_saving"]
+    for label in ("equal_duration", "free_duration"):
+        comparison = b[label]
+        optimal = comparison["optimal"]
+        assert optimal["duration_s"] <= comparison["deadline_s"] + 1e-9
+        assert optimal["supply_saving_pct"] > comparison["supply_saving_pct"] > 0
+        assert optimal["energy_j"] == pytest.approx(optimal["predicted_energy_j"], rel=0.01)
+        assert optimal["supply_saving_pct"] == pytest.approx(
+            100 * (1 - optimal["energy_j"] / comparison["linear_energy_j"])
+        )
+    assert b["equal_duration"]["optimal"]["supply_saving_pct"] >= 5.0
+    gap = b["paper_gap"]
+    assert gap["deadline_s"] == pytest.approx(b["free_duration"]["duration_s"])
+    assert gap["optimal_j"] <= gap["paper_timed_optimally_j"] <= gap["paper_j"]
+    assert gap["timing_pct"] + gap["geometry_pct"] == pytest.approx(gap["above_optimum_pct"])
+    assert gap["timing_pct"] > gap["geometry_pct"] > 0  # most of the gap is timing
+
+
 def test_reproduce_reports_the_three_experiments(reproduced: tuple[dict[str, Any], Path]) -> None:
     doc, directory = reproduced
     a, b, c = doc["a_inertia_coriolis_share"], doc["b_energy_saving"], doc["c_pose_sweep"]
