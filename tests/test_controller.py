@@ -265,3 +265,25 @@ def test_every_preset_builds_and_reads_its_encoder_to_a_quarter_count(
         assert abs(Fraction(angle, 1 << 28) - per_count * c) <= per_count / 4
     limit = 1 << 31
     assert all(-limit <= getattr(k, f) < limit for f in ("rad_per_count_qn", "vel_per_count_q24"))
+
+
+@pytest.mark.parametrize(
+    ("change", "names"),
+    [
+        ({"m1": 500.0}, r"m1·l1² \(mass\.m1, length\.l1\) = 5 kg·m² is beyond the ±0\.125 kg·m²"),
+        ({"l2": 30.0}, r"m2·l2² \(mass\.m2, length\.l2\) = 10\.8 kg·m²"),
+    ],
+)
+def test_a_robot_the_firmware_cannot_represent_names_its_parameter(
+    robot: Robot, change: dict[str, float], names: str
+) -> None:
+    """Not a Q format alone: the quantity, the robot file's keys it comes from and the range."""
+    import dataclasses
+    import re
+
+    from firmware_sim.errors import SimConfigError
+
+    with pytest.raises(SimConfigError) as caught:
+        build_constants(dataclasses.replace(robot, **change))
+    assert re.search(names, str(caught.value)), str(caught.value)
+    assert "Q34" in str(caught.value) and "outside what the firmware represents" in str(caught.value)
