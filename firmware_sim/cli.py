@@ -1,12 +1,16 @@
 """``python -m firmware_sim serve`` (also ``armsim-device serve``): the virtual controller as a
 process of its own, behind the kind of port real hardware presents.
 
-- ``--serial pty`` creates a pseudo-terminal and prints its path (``--serial DEVICE`` opens one);
-  the host connects with pyserial: ``armhost run --serial /dev/pts/N``.
-- ``--can slcan-pty`` presents the controller's CAN side as an SLCAN (Lawicel) USB-CAN adapter on
-  a pty; any python-can client connects with ``interface="slcan"``: ``armhost run --can
-  slcan:/dev/pts/M``.
-- ``--can INTERFACE:CHANNEL`` joins a python-can bus directly (``socketcan:vcan0``).
+- ``--serial pty`` creates a pseudo-terminal and prints its path (``--serial DEVICE`` or a pyserial
+  URL opens one, at ``--baudrate``); the host connects with pyserial: ``armhost run --serial
+  /dev/pts/N``.
+- ``-i slcan -c pty`` presents the controller's CAN side as an SLCAN (Lawicel) USB-CAN adapter on a
+  new pty and prints its path; any python-can client connects with ``interface="slcan"``:
+  ``armhost run -i slcan -c /dev/pts/M``.
+- ``-i INTERFACE -c CHANNEL`` (``-b``, ``--bus-kwargs``…, python-can's bus options; what they leave
+  out comes from python-can's configuration, ``CAN_INTERFACE`` or ``~/.canrc``; ``--can`` for that
+  alone) joins a python-can bus (``-i socketcan -c vcan0``).
+- ``--log FILE`` writes a bus log (``.asc``, ``.blf``, ``.log``, ``.csv``…) of the device's traffic.
 
 ``--realtime`` (the default) paces the 1 kHz control interrupt by the wall clock; ``--lockstep``
 runs ticks as fast as possible. A status line is printed every ``--status-every`` seconds and the
@@ -18,6 +22,7 @@ from __future__ import annotations
 import argparse
 import math
 import signal
+import threading
 import time
 from collections.abc import Sequence
 from types import FrameType
@@ -26,11 +31,11 @@ from typing import NoReturn
 from firmware_sim.analyzer import AnalyzerConfig
 from firmware_sim.errors import SimConfigError
 from firmware_sim.rig import Pacer, Rig, RigConfig, check_initial_pose
-from protocol.can_mapping import MAX_NODE_ID
 from protocol.errors import ProtocolError
 from protocol.robot import load_robot
 from protocol.session import DeviceConfig
 from protocol.transport.base import Transport
+from protocol.transport.options import LinkOptions, add_link_arguments, link_options
 
 __all__ = ["main"]
 
@@ -65,13 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
         description=HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    link = serve.add_mutually_exclusive_group(required=True)
-    link.add_argument("--serial", metavar="pty|DEVICE", help="serve on a new pty, or on a serial device")
-    link.add_argument(
-        "--can",
-        metavar="slcan-pty|INTERFACE:CHANNEL",
-        help="present an SLCAN adapter on a new pty, or join a python-can bus",
-    )
+    add_link_arguments(serve, device=True)
     pace = serve.add_mutually_exclusive_group()
     pace.add_argument(
         "--realtime",
@@ -84,12 +83,6 @@ def build_parser() -> argparse.ArgumentParser:
         "--lockstep", dest="realtime", action="store_false", help="run ticks as fast as possible"
     )
     serve.add_argument("--robot", metavar="FILE", default=None, help="robot description TOML")
-    serve.add_argument(
-        "--node",
-        type=int,
-        default=DeviceConfig().node_id,
-        help=f"node id 0..{MAX_NODE_ID} (default: {DeviceConfig().node_id})",
-    )
     serve.add_argument(
         "--initial", default="0,0", metavar="θ1,θ2", help="pose at power-up, degrees (default: 0,0)"
     )
@@ -119,29 +112,37 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def open_link(args: argparse.Namespace) -> tuple[Transport, str]:
-    """The device side of the requested link, and what to tell the host to open."""
-    from protocol.transport import CanTransport, SerialTransport
+def open_link(options: LinkOptions) -> tuple[Transport, str]:
+    """The device side of the link ``options`` name, and the line that tells the host what to open
+    (``serial: /dev/pts/N``, ``slcan: /dev/pts/M``, ``can: socketcan:vcan0``)."""
+    from protocol.transport.options import open_link as open_options
 
-    if args.serial is not None:
-        if args.serial == "pty":
-            from protocol.transport.pty import PtyPort  # POSIX only: imported where it is used
+    if options.kind == "serial" and options.serial == "pty":
+        from protocol.transport.pty import PtyPort  # POSIX only: imported where it is used
 
-            port = PtyPort()
-            return SerialTransport(port, args.node), f"serial: {port.slave_path}"
-        return SerialTransport.open(url=args.serial, node_id=args.node), f"serial: {args.serial}"
-    if args.can == "slcan-pty":
+        port = PtyPort()
+        transport, _ = open_options(options, port=port)
+        return transport, f"serial: {port.slave_path}"
+    bus = options.bus_given
+    if options.kind == "can" and bus.get("interface") == "slcan" and bus.get("channel") == "pty":
         from firmware_sim.hil.slcan import SlcanDeviceBus
 
-        bus = SlcanDeviceBus()
-        return CanTransport(bus, args.node), f"slcan: {bus.slave_path}"
-    interface, _, channel = args.can.partition(":")
-    if not interface or not channel:
-        raise SimConfigError(f"--can: expected slcan-pty or INTERFACE:CHANNEL, got {args.can!r}")
-    return CanTransport.open(interface=interface, channel=channel, node_id=args.node), f"can: {args.can}"
+        device_bus = SlcanDeviceBus()
+        transport, _ = open_options(options, bus=device_bus)
+        return transport, f"slcan: {device_bus.slave_path}"
+    transport, where = open_options(options)
+    kind, _, rest = where.partition(" ")
+    return transport, f"{kind}: {rest}"
 
 
 def serve_command(args: argparse.Namespace) -> int:
+    link = link_options(args)
+    if link.kind is None:
+        raise SimConfigError(
+            "a link is needed: --serial pty|URL, or a python-can bus (-i slcan -c pty, -i INTERFACE -c "
+            "CHANNEL, or --can for the bus python-can's configuration names)"
+        )
+    node = link.node_id
     robot = load_robot(args.robot)
     try:
         t1, t2 = (float(v) for v in args.initial.split(","))
@@ -151,8 +152,6 @@ def serve_command(args: argparse.Namespace) -> int:
         check_initial_pose(robot, (0.0, t1, t2))
     except SimConfigError as exc:
         raise SimConfigError(f"--initial: {exc}") from None
-    if not 0 <= args.node <= MAX_NODE_ID:
-        raise SimConfigError(f"--node: {args.node} is not a node id 0..{MAX_NODE_ID}")
     if args.telemetry_every < 1:
         raise SimConfigError("--telemetry-every: must be at least 1")
     if not (math.isfinite(args.status_every) and args.status_every >= 0):
@@ -162,11 +161,11 @@ def serve_command(args: argparse.Namespace) -> int:
     config = RigConfig(
         initial_deg=(0.0, t1, t2),
         telemetry_ticks=args.telemetry_every,
-        device=DeviceConfig(node_id=args.node),
+        device=DeviceConfig(node_id=node),
         # the last minute of readings (the host has them all): memory stays bounded while serving
         analyzer=AnalyzerConfig(keep_readings=round(60 / AnalyzerConfig().update_interval_s)),
     )
-    transport, where = open_link(args)
+    transport, where = open_link(link)
     try:
         rig = Rig(robot, transport, config)  # raises SimConfigError for a robot it cannot represent
     except BaseException:
@@ -178,12 +177,13 @@ def serve_command(args: argparse.Namespace) -> int:
     def on_signal(signum: int, frame: FrameType | None) -> None:
         stop[0] = True
 
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    if threading.current_thread() is threading.main_thread():  # only there can Python take signals
+        signal.signal(signal.SIGTERM, on_signal)
+        signal.signal(signal.SIGINT, on_signal)
     mode = "realtime" if args.realtime else "lockstep"
     print(where, flush=True)
     print(
-        f"controller node {args.node} at {config.rate_hz} Hz, {mode}, robot {robot.name}, "
+        f"controller node {node} at {config.rate_hz} Hz, {mode}, robot {robot.name}, "
         f"actuator {robot.actuator.name}",
         flush=True,
     )

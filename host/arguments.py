@@ -17,15 +17,12 @@ from typing import Any
 
 from host.errors import CliError, GridError, HostError
 from host.grid import Grid, exact_decimal
-from protocol.can_mapping import MAX_NODE_ID
 from protocol.robot import Robot
-from protocol.transport.base import Transport
 
 __all__ = [
     "degrees_text",
     "grid_for",
     "join_negative_values",
-    "open_external",
     "point_deg",
     "pose_index",
     "short_number",
@@ -184,42 +181,3 @@ def grid_for(robot: Robot, step: str | None, robot_file: str | None) -> Grid:
 def degrees_text(value: float) -> str:
     """An angle for people: the shortest decimal that is the value (89.99999999999999 → 90°)."""
     return f"{float(Fraction(value).limit_denominator(10**6)):g}°"
-
-
-def open_external(
-    serial_port: str | None,
-    can_spec: str | None,
-    bitrate: int,
-    log: str | None,
-    node_id: int,
-) -> Transport:
-    """The host's link to the controller with ``node_id`` running elsewhere (a process, a board):
-    ``--serial PORT`` or ``--can INTERFACE:CHANNEL``, with ``--log FILE`` for a CAN bus log."""
-    from protocol.transport import CanTransport, SerialTransport
-
-    if not 0 <= node_id <= MAX_NODE_ID:
-        raise CliError(f"--node: must be 0..{MAX_NODE_ID}, got {node_id}")
-    if serial_port is not None:
-        return SerialTransport.open(url=serial_port, node_id=node_id)
-    if can_spec is None:
-        raise CliError("an external controller needs --serial PORT or --can INTERFACE:CHANNEL")
-    interface, _, channel = can_spec.partition(":")
-    if not interface or not channel:
-        raise CliError(f"--can: expected INTERFACE:CHANNEL such as slcan:/dev/pts/3, got {can_spec!r}")
-    import can
-
-    listener = None
-    if log:
-        target = writable_path(log, "--log")
-        try:
-            listener = can.Logger(target)
-        except ValueError as exc:  # python-can: a file type it cannot write
-            raise CliError(f"--log: {exc}") from None
-    try:
-        return CanTransport.open(
-            interface=interface, channel=channel, bitrate=bitrate, node_id=node_id, listener=listener
-        )
-    except BaseException:
-        if listener is not None:
-            listener.stop()
-        raise

@@ -5,8 +5,9 @@
   host waits, so a run is deterministic and faster than real time. Each motion gets a fresh controller
   at rest at the motion's start.
 - :class:`LinkedController` — a controller running elsewhere (a process, a board) on a link the caller
-  opened (:func:`open_link`); motions are streamed in the device's time, each after an unmeasured move
-  to its start, and the controller is handed back disabled whatever ends the run.
+  opened (:func:`protocol.transport.options.open_link`, the link options of ``armhost run``);
+  motions are streamed in the device's time, each after an unmeasured move to its start, and the
+  controller is handed back disabled whatever ends the run.
 
 This is the one place where the host starts a simulated device for the user; the simulator is
 imported only when a :class:`VirtualController` streams.
@@ -27,7 +28,7 @@ from host.trajectory import Trajectory
 from protocol.errors import ProtocolError
 from protocol.robot import Robot
 from protocol.session import DeviceConfig, HostClient
-from protocol.transport.base import Transport
+from protocol.transport.base import FrameListener, Transport
 
 __all__ = ["DEFAULT_NODE", "Controller", "LinkedController", "VirtualController"]
 
@@ -80,18 +81,27 @@ class VirtualController(Controller):
     """A fresh in-process controller for every motion, at rest at the motion's start, in lockstep.
 
     ``transport`` is ``"can"`` (a python-can ``virtual`` bus of its own) or ``"serial"`` (the serial
-    framing over a pty pair).
+    framing over a pty pair). ``bus_log`` (a ``can.Logger``: ``armhost run --log``) sees every frame
+    the host sends and receives on every motion's link, one log for the run; :meth:`close` stops it.
     """
 
     realtime = False
 
-    def __init__(self, robot: Robot, transport: str = "can", *, telemetry_ticks: int = 5) -> None:
+    def __init__(
+        self,
+        robot: Robot,
+        transport: str = "can",
+        *,
+        telemetry_ticks: int = 5,
+        bus_log: FrameListener | None = None,
+    ) -> None:
         super().__init__()
         if transport not in ("can", "serial"):
             raise ValueError(f"transport must be 'can' or 'serial', got {transport!r}")
         self.robot = robot
         self.link = transport
         self.telemetry_ticks = telemetry_ticks
+        self.bus_log = bus_log
 
     def run_path(
         self,
@@ -120,6 +130,8 @@ class VirtualController(Controller):
             pty = PtyPort()
             device_link = SerialTransport(pty)
             host_link = SerialTransport.open(url=pty.slave_path)
+        if self.bus_log is not None:  # the host's side sees every frame of the two-node link
+            host_link.attach(self.bus_log, own=False)
         try:
             rig = Rig(self.robot, device_link, config)
             rig.log_digest = False
@@ -146,6 +158,11 @@ class VirtualController(Controller):
         finally:
             host_link.close()
             device_link.close()
+
+    def close(self) -> None:
+        if self.bus_log is not None:
+            log_, self.bus_log = self.bus_log, None
+            log_.stop()
 
 
 class LinkedController(Controller):

@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import signal
 import subprocess
 import sys
+import threading
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import can
 import numpy as np
 import pytest
 
@@ -24,7 +27,9 @@ from host.planning import plan
 from host.powermap import power_map
 from host.streaming import PathSummary, move_to, stream, summarize
 from host.trajectory import from_path
-from protocol.can_mapping import MAX_NODE_ID
+from protocol.can_mapping import MAX_NODE_ID, CanReassembler
+from protocol.crc import crc16_seed
+from protocol.messages import SCHEMA_FINGERPRINT, Setpoint, Telemetry
 from protocol.robot import Robot
 from protocol.session import HostClient
 from protocol.transport import CanTransport
@@ -136,12 +141,13 @@ def test_host_energy_is_the_analyzer_integral(robot: Robot) -> None:
         (["--goal", "200,0"], "--goal"),
         (["--step", "0.01"], "--step: 0.01° makes a 18001 × 36001 grid of 648,054,001 nodes"),
         (["--record", "/nonexistent/dir/x.rrd"], "--record: the directory /nonexistent/dir does not exist"),
-        (["--node", "2"], "--node: selects an external controller; needs --serial or --can"),
+        (["--node", "2"], "--node: selects an external controller; needs --serial or a CAN bus"),
         (["--node", "32", "--serial", "/dev/null"], f"--node: must be 0..{MAX_NODE_ID}, got 32"),
-        (["--node", "-1", "--can", "virtual:x"], f"--node: must be 0..{MAX_NODE_ID}, got -1"),
-        (["--log", "bus.asc"], "--log: bus logging needs a CAN link"),
-        (["--can", "virtual:x", "--log", "/nonexistent/bus.asc"], "--log: the directory /nonexistent"),
-        (["--can", "virtual:x", "--log", "bus.unknown"], "--log: No write support"),
+        (["--node", "-1", "-i", "virtual", "-c", "x"], f"--node: must be 0..{MAX_NODE_ID}, got -1"),
+        (["--log", "/nonexistent/bus.asc"], "--log: the directory /nonexistent"),
+        (["-i", "virtual", "-c", "x", "--log", "/nonexistent/bus.asc"], "--log: the directory /nonexistent"),
+        (["--log", "bus.unknown"], "--log: No write support"),
+        (["-i", "virtual", "-c", "x", "--log", "bus.unknown"], "--log: No write support"),
     ],
 )
 def test_bad_run_arguments(
@@ -243,6 +249,112 @@ def test_run_reaches_a_controller_on_another_node(tmp_path: Path) -> None:
     finally:
         device.send_signal(signal.SIGTERM)
         device.communicate(timeout=10)
+
+
+class DeviceThread:
+    """A controller in a thread of this process on a python-can virtual bus (which reaches no other
+    process), paced by the wall clock like ``armsim-device serve``; ``frames`` are the frames it read."""
+
+    def __init__(self, channel: str) -> None:
+        from firmware_sim.rig import Pacer
+        from protocol.robot import load_robot
+
+        self.transport = CanTransport.open(channel=channel)
+        self.frames = can.BufferedReader()
+        self.transport.attach(self.frames)
+        self.rig = Rig(load_robot(), self.transport, RigConfig())
+        self.rig.log_digest = False
+        self.pacer = Pacer(self.rig.config.rate_hz, spin=0.0003)  # sleeps: the host thread needs the GIL
+        self.stopped = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        k = 0
+        while not self.stopped.is_set():
+            self.pacer.wait(k)
+            self.rig.step()
+            k += 1
+
+    def close(self) -> list[can.Message]:
+        """Stop; every frame it was sent (Rx), the ones it had not read yet too."""
+        self.stopped.set()
+        self.thread.join(timeout=10)
+        while self.transport.recv(0.05) is not None:
+            pass
+        self.transport.close()
+        return [f for f in iter(lambda: self.frames.get_message(0), None) if f.is_rx]
+
+
+def sent_by_host(path: Path) -> list[can.Message]:
+    return [f for f in can.LogReader(str(path)) if not f.is_rx]
+
+
+def messages_of(frames: list[can.Message]) -> list[object]:
+    reassembler = CanReassembler(crc16_seed(SCHEMA_FINGERPRINT))
+    done = (reassembler.feed(f.arbitration_id, bytes(f.data)) for f in frames)
+    return [d[1] for d in done if d is not None]
+
+
+def test_run_on_a_virtual_bus_channel_with_a_bus_log(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """``-i virtual -c CHANNEL`` reaches a controller on that channel; ``--log`` holds every frame
+    the host sent, as the controller received them, and what it answered."""
+    channel = f"cli-run-{os.getpid()}"
+    log = tmp_path / "bus.asc"
+    device = DeviceThread(channel)
+    try:
+        doc = run_json(capsys, *SHORT, "-i", "virtual", "-c", channel, "--log", str(log))
+    finally:
+        received = device.close()
+    (path,) = doc["paths"]  # type: ignore[misc]
+    assert path["applied"] == path["setpoints"] > 0 and doc["transport"] == f"can virtual:{channel}"
+    sent = sent_by_host(log)
+    assert [(f.arbitration_id, bytes(f.data)) for f in sent] == [
+        (f.arbitration_id, bytes(f.data)) for f in received
+    ]
+    setpoints = [m for m in messages_of(sent) if isinstance(m, Setpoint)]
+    assert len(setpoints) >= path["setpoints"]  # the path's, after the move to its start
+    answers = messages_of([f for f in can.LogReader(str(log)) if f.is_rx])
+    assert any(isinstance(m, Telemetry) for m in answers)
+
+
+@pytest.mark.parametrize("transport", ["can", "serial"])
+def test_bus_log_of_the_in_process_controller(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, transport: str
+) -> None:
+    """Without an external controller, --log records the in-process link of every motion, on the
+    virtual bus and on the pty (its messages as their CAN frames): each setpoint streamed is in it."""
+    log = tmp_path / "bus.blf"
+    doc = run_json(capsys, *MOVE, "--transport", transport, "--log", str(log))
+    setpoints = [m for m in messages_of(sent_by_host(log)) if isinstance(m, Setpoint)]
+    assert len(setpoints) == sum(p["setpoints"] for p in doc["paths"])  # type: ignore[attr-defined]
+    rx = list(can.LogReader(str(log)))
+    assert any(f.is_rx for f in rx) and all(not f.is_extended_id for f in rx)
+
+
+@pytest.mark.parametrize("source", ["environment", "file"])
+def test_run_takes_the_bus_python_cans_configuration_names(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, tmp_path: Path, source: str
+) -> None:
+    channel = f"cli-config-{os.getpid()}-{source}"
+    for name in list(os.environ):
+        if name.startswith("CAN_"):
+            monkeypatch.delenv(name)
+    monkeypatch.setenv("HOME", str(tmp_path))  # where python-can reads ~/.canrc
+    if source == "environment":
+        monkeypatch.setenv("CAN_INTERFACE", "virtual")
+        monkeypatch.setenv("CAN_CHANNEL", channel)
+    else:
+        (tmp_path / ".canrc").write_text(f"[default]\ninterface = virtual\nchannel = {channel}\n")
+    device = DeviceThread(channel)
+    try:
+        doc = run_json(capsys, *SHORT, "--can")
+    finally:
+        device.close()
+    (path,) = doc["paths"]  # type: ignore[misc]
+    assert path["applied"] == path["setpoints"] > 0 and doc["transport"] == f"can virtual:{channel}"
 
 
 def test_replay_of_a_bad_file(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:

@@ -102,7 +102,7 @@ def serial_device() -> Iterator[Served]:
 
 @pytest.fixture
 def slcan_device() -> Iterator[Served]:
-    served = Served("--can", "slcan-pty")
+    served = Served("-i", "slcan", "-c", "pty")
     yield served
     served.stop()
 
@@ -189,7 +189,7 @@ def test_serve_on_a_pty_nobody_opens_keeps_time_and_stops() -> None:
 def test_paper_move_over_python_can_slcan(
     capsys: pytest.CaptureFixture[str], slcan_device: Served, in_process: dict[str, object]
 ) -> None:
-    agree(run_external(capsys, "--can", f"slcan:{slcan_device.port}"), in_process)
+    agree(run_external(capsys, "-i", "slcan", "-c", slcan_device.port), in_process)
 
 
 def test_python_can_slcan_client_sees_an_adapter(slcan_device: Served) -> None:
@@ -243,15 +243,11 @@ def test_host_killed_mid_stream_leaves_the_arm_held_and_the_fault_latched(serial
 
 @pytest.mark.parametrize("link", ["serial", "slcan"])
 def test_controller_killed_gives_a_clear_error_and_keeps_the_recording(tmp_path: Path, link: str) -> None:
-    served = Served("--serial", "pty") if link == "serial" else Served("--can", "slcan-pty")
+    served = Served("--serial", "pty") if link == "serial" else Served("-i", "slcan", "-c", "pty")
     record, log = tmp_path / "partial.rrd", tmp_path / "bus.asc"
-    where = (
-        ["--serial", served.port]
-        if link == "serial"
-        else ["--can", f"slcan:{served.port}", "--log", str(log)]
-    )
+    where = ["--serial", served.port] if link == "serial" else ["-i", "slcan", "-c", served.port]
     host = subprocess.Popen(
-        [sys.executable, "-m", "host", "run", *MOVE, *where, "--record", str(record)],
+        [sys.executable, "-m", "host", "run", *MOVE, *where, "--record", str(record), "--log", str(log)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -269,9 +265,8 @@ def test_controller_killed_gives_a_clear_error_and_keeps_the_recording(tmp_path:
     link_label = f"serial {served.port}" if link == "serial" else f"can slcan:{served.port}"
     assert run["settings"]["transport"] == link_label and run["settings"]["partial"] is True
     assert [s.method for s in samples] == ["equal-time"]
-    if link == "slcan":
-        frames = list(can.LogReader(str(log)))
-        assert len(frames) > 500 and all(f.arbitration_id <= 0x7FF for f in frames)
+    frames = list(can.LogReader(str(log)))  # a bus log on either link, as far as it went
+    assert len(frames) > 500 and all(not f.is_extended_id and f.arbitration_id <= 0x7FF for f in frames)
 
 
 @pytest.mark.parametrize(

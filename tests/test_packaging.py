@@ -258,7 +258,7 @@ WITHOUT_POSIX = """
     for name, main, argv in (
         ("run", host, ["run", "--start", "0,0", "--goal", "10,0", "--method", "linear", "--json"]),
         ("plan", host, ["plan", "--start", "0,0", "--goal", "90,0", "--json", "--output", "plan.json"]),
-        ("serve", device, ["serve", "--can", "virtual:no-posix", "--lockstep", "--duration", "0.05",
+        ("serve", device, ["serve", "-i", "virtual", "-c", "no-posix", "--lockstep", "--duration", "0.05",
                            "--status-every", "0"]),
     ):
         out = io.StringIO()

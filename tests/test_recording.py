@@ -452,7 +452,8 @@ def test_a_file_of_another_kind_is_refused(tmp_path: Path) -> None:
 OUTPUTS = [
     (["plan", "--start", "0,0", "--goal", "90,0", "--output"], "x.json", "--output"),
     (["run", *SHORT, "--record"], "x.rrd", "--record"),
-    (["run", *SHORT, "--can", "virtual:nobody", "--log"], "bus.asc", "--log"),
+    (["run", *SHORT, "--log"], "bus.asc", "--log"),
+    (["run", *SHORT, "-i", "virtual", "-c", "nobody", "--log"], "bus.asc", "--log"),
     (["reproduce", "--figures"], "figures", "--figures"),
 ]
 

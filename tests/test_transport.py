@@ -31,7 +31,7 @@ from protocol.messages import (
     Setpoint,
     Telemetry,
 )
-from protocol.transport import CanTransport, SerialTransport, open_transport
+from protocol.transport import CanTransport, SerialTransport
 from protocol.transport.pty import PtyPort
 
 _channels = itertools.count()
@@ -106,10 +106,8 @@ def test_serial_over_a_pty_pair() -> None:
 def test_open_errors_are_typed() -> None:
     with pytest.raises(TransportError, match="cannot open serial port"):
         SerialTransport.open(url="/dev/does-not-exist")
-    with pytest.raises(TransportError, match="unknown transport"):
-        open_transport("carrier-pigeon")
     with pytest.raises(TransportError, match="cannot open CAN bus"):
-        open_transport("can", interface="no-such-interface", channel="x")
+        CanTransport.open(interface="no-such-interface", channel="x")
 
 
 def test_closed_transport_raises(channel: str) -> None:
@@ -184,27 +182,6 @@ def test_cantools_decodes_captured_frames_like_we_do(can_pair: tuple[CanTranspor
     assert decoded[5] == {"tick": 99, "state": int(DeviceState.STREAMING), "faults": 0}
     assert decoded[6] == {"tick": 1000, "code": int(FaultCode.WATCHDOG), "active": 1, "detail": 0}
     assert [m.name for m in db.messages if m.frame_id == captured[0].arbitration_id] == ["SetpointJoint0"]  # type: ignore[union-attr]
-
-
-def test_spy_url_and_argument_helpers(tmp_path: Path, channel: str) -> None:
-    import argparse
-
-    from protocol.transport import can as can_transport
-    from protocol.transport import serial as serial_transport
-
-    parser = argparse.ArgumentParser()
-    serial_transport.add_arguments(parser)
-    port = PtyPort()
-    trace = tmp_path / "spy.txt"
-    args = parser.parse_args(["--port", f"spy://{port.slave_path}?file={trace}"])
-    with serial_transport.from_arguments(args) as host, SerialTransport(port) as device:
-        assert exchange(host, device, SAMPLES[:2]) == SAMPLES[:2]
-    assert trace.stat().st_size > 0  # pyserial's spy logged the traffic
-    parser = argparse.ArgumentParser()
-    can_transport.add_arguments(parser)
-    args = parser.parse_args(["--channel", channel, "--node", "3"])
-    with can_transport.from_arguments(args) as a, can_transport.from_arguments(args) as b:
-        assert a.node_id == 3 and exchange(a, b, SAMPLES[:2]) == SAMPLES[:2]
 
 
 def test_a_poll_reads_no_clock(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -1,7 +1,9 @@
 """``armhost run``: plan the motions, stream them to a controller, report what the analyzer measured.
 
 By default the controller is started in-process (firmware_sim's rig) on a python-can ``virtual``
-bus, in lockstep; ``--serial``/``--can`` stream to one running elsewhere. The work is done by
+bus, in lockstep; the link options (:mod:`protocol.transport.options`: ``--serial URL``, or
+python-can's ``-i/-c/-b…`` and configuration) stream to one running elsewhere. ``--log`` writes a
+bus log of either. The work is done by
 :class:`host.experiment.Experiment` on a :mod:`host.devices` controller; this module parses, calls
 and prints.
 """
@@ -13,15 +15,15 @@ import json
 import logging
 import sys
 
-from host.arguments import grid_for, open_external, point_deg, pose_index, step_deg, writable_path
-from host.devices import DEFAULT_NODE, Controller, LinkedController, VirtualController
+from host.arguments import grid_for, point_deg, pose_index, step_deg, writable_path
+from host.devices import Controller, LinkedController, VirtualController
 from host.errors import CliError, HostError, RecordingError
 from host.experiment import Comparison, Experiment
 from host.optimal import MOTION_METHODS, OPTIMAL
 from host.report import not_followed, paths_table, report_of, summary_json
 from host.trajectory import MAX_RAMP_S
-from protocol.can_mapping import MAX_NODE_ID
 from protocol.robot import Robot, load_robot
+from protocol.transport.options import LinkOptions, add_link_arguments, link_options, open_link, open_log
 
 __all__ = ["add_parser", "run"]
 
@@ -90,40 +92,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "--transport",
         choices=("can", "serial"),
         default="can",
-        help="link to the in-process controller: python-can virtual bus or serial on a pty (default: can)",
+        help="link to the in-process controller: python-can virtual bus or serial on a pty (default: can); "
+        "--serial or a CAN bus (-i/-c…) streams to an external controller instead",
     )
-    external = parser.add_mutually_exclusive_group()
-    external.add_argument(
-        "--serial",
-        metavar="PORT",
-        default=None,
-        help="stream to an external controller on this serial port instead of an in-process one, "
-        "e.g. the pty that 'armsim-device serve --serial pty' printed",
-    )
-    external.add_argument(
-        "--can",
-        metavar="INTERFACE:CHANNEL",
-        default=None,
-        help="stream to an external controller on this python-can bus, e.g. slcan:/dev/pts/3 "
-        "or socketcan:vcan0",
-    )
-    parser.add_argument(
-        "--node",
-        type=int,
-        default=None,
-        metavar="N",
-        help=f"node id of the external controller on --serial or --can, 0..{MAX_NODE_ID}: the --node "
-        f"it was served with (default: {DEFAULT_NODE})",
-    )
-    parser.add_argument(
-        "--bitrate", type=int, default=1_000_000, help="CAN bit rate for --can (default: 1000000)"
-    )
-    parser.add_argument(
-        "--log",
-        metavar="FILE",
-        default=None,
-        help="log the host's CAN traffic with can.Logger (.asc, .blf, .log, .csv…); needs --can",
-    )
+    # the link to an external controller, and --log (of any link, the in-process one included)
+    add_link_arguments(parser)
     parser.add_argument(
         "--record",
         metavar="FILE.rrd",
@@ -139,12 +112,13 @@ def run(args: argparse.Namespace) -> int:
     grid = grid_for(robot, args.step, args.robot)
     start = pose_index(robot, grid, args.start, "--start")
     goal = pose_index(robot, grid, args.goal, "--goal")
-    if args.log and not args.can:
-        raise CliError("--log: bus logging needs a CAN link (--can INTERFACE:CHANNEL)")
-    if args.node is not None and not (args.serial or args.can):
-        raise CliError("--node: selects an external controller; needs --serial or --can")
+    link = link_options(args)  # checked before anything is planned; opened after
+    if link.node_given and link.kind is None:
+        raise CliError("--node: selects an external controller; needs --serial or a CAN bus (-i/-c, --can)")
     if args.record:  # before anything is streamed: a bad path must not cost the run
         writable_path(args.record, "--record", RecordingError)
+    if args.log:
+        writable_path(args.log, "--log")
     try:
         experiment = Experiment(
             robot,
@@ -164,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
         bar = "#" * round(fraction * 30)
         print(f"\rstreaming {method:<10} [{bar:<30}] {fraction:4.0%}", end="", file=sys.stderr, flush=True)
 
-    controller = _controller(args, robot)
+    controller = _controller(link, args.transport, robot)
     try:
         comparison = experiment.run(controller, progress if tty else None)
     except HostError as exc:  # failed, or refused before streaming: name the option that decides it
@@ -221,13 +195,11 @@ def _option_of(message: str) -> str:
     return message
 
 
-def _controller(args: argparse.Namespace, robot: Robot) -> Controller:
-    if not (args.serial or args.can):
-        return VirtualController(robot, args.transport)
-    node = DEFAULT_NODE if args.node is None else args.node
-    transport = open_external(args.serial, args.can, args.bitrate, args.log, node)
-    link = f"serial {args.serial}" if args.serial else f"can {args.can}"
-    return LinkedController(transport, link)
+def _controller(link: LinkOptions, transport: str, robot: Robot) -> Controller:
+    if link.kind is None:  # in-process; its bus log, if any, spans every motion's bus
+        return VirtualController(robot, transport, bus_log=open_log(link.log) if link.log else None)
+    opened, where = open_link(link)
+    return LinkedController(opened, where)
 
 
 def write_recording(path: str, comparison: Comparison) -> None:
@@ -265,9 +237,8 @@ def to_json(comparison: Comparison, args: argparse.Namespace) -> dict[str, objec
 
 def render(comparison: Comparison, args: argparse.Namespace) -> str:
     (s1, s2), (g1, g2) = comparison.start_deg, comparison.goal_deg
-    if args.serial or args.can:
-        link = f"serial {args.serial}" if args.serial else f"CAN {args.can}"
-        link += " (external controller)"
+    if link_options(args).kind is not None:
+        link = f"{str(comparison.settings['transport']).replace('can ', 'CAN ', 1)} (external controller)"
     else:
         link = "CAN (virtual bus)" if args.transport == "can" else "serial (pty)"
     lines = [

@@ -7,12 +7,22 @@ import time
 from abc import ABC, abstractmethod
 from collections import deque
 from types import TracebackType
+from typing import Any, Protocol
 
 from protocol.crc import crc16_seed
 from protocol.errors import TransportClosedError, TransportTimeoutError
 from protocol.messages import SCHEMA_FINGERPRINT, Message
 
-__all__ = ["Transport"]
+__all__ = ["FrameListener", "Transport"]
+
+
+class FrameListener(Protocol):
+    """What a transport hands every frame it sends and receives to: a python-can ``Listener``
+    (``can.Logger(path)`` writes a bus log), called with one ``can.Message`` at a time."""
+
+    def __call__(self, msg: Any, /) -> None: ...
+
+    def stop(self) -> None: ...
 
 
 class Transport(ABC):
@@ -24,8 +34,19 @@ class Transport(ABC):
     ticks can poll it with ``timeout=0``. Use it as a context manager to close it.
     """
 
-    def __init__(self, node_id: int, fingerprint: int = SCHEMA_FINGERPRINT) -> None:
+    def __init__(
+        self,
+        node_id: int,
+        fingerprint: int = SCHEMA_FINGERPRINT,
+        *,
+        listener: FrameListener | None = None,
+        own_listener: bool = True,
+    ) -> None:
         self.node_id = node_id
+        # sees every frame sent (is_rx False) and received, e.g. a can.Logger; stopped on close if
+        # owned (one listener may outlive several transports: a log of many links)
+        self.listener = listener
+        self._own_listener = own_listener
         self.fingerprint = fingerprint
         self.seed = crc16_seed(fingerprint)
         self._inbox: deque[Message] = deque()
@@ -46,6 +67,10 @@ class Transport(ABC):
     @abstractmethod
     def _recv_raw(self, timeout: float) -> list[Message]:
         """Wait up to ``timeout`` seconds for bytes or frames; return the messages they completed."""
+
+    def attach(self, listener: FrameListener, *, own: bool = True) -> None:
+        """Hand every frame from now on to ``listener`` too; ``own``: stop it when this closes."""
+        self.listener, self._own_listener = listener, own
 
     def _close_raw(self) -> None:  # noqa: B027 - optional hook
         """Release the link (a backend that owns nothing needs no override)."""
@@ -92,7 +117,11 @@ class Transport(ABC):
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            self._close_raw()
+            try:
+                self._close_raw()
+            finally:
+                if self.listener is not None and self._own_listener:
+                    self.listener.stop()
 
     def __enter__(self) -> Transport:
         return self

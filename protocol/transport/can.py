@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import time
 from typing import Any
@@ -14,31 +13,9 @@ from protocol.errors import TransportClosedError, TransportError
 from protocol.messages import Message
 from protocol.transport.base import Transport
 
-__all__ = ["CanTransport", "add_arguments", "from_arguments"]
+__all__ = ["CanTransport"]
 
 MAX_FRAMES_PER_READ = 64  # a bus that never falls quiet must not hold a reader in one read forever
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """python-can's usual bus arguments: ``--interface``, ``--channel``, ``--bitrate``, ``--node``."""
-    group = parser.add_argument_group("CAN bus (python-can)")
-    group.add_argument(
-        "--interface",
-        default="virtual",
-        help="python-can interface: virtual, socketcan, slcan, pcan, … (default: virtual)",
-    )
-    group.add_argument(
-        "--channel", default="armsim", help="bus channel, e.g. vcan0 or /dev/ttyACM0 (default: armsim)"
-    )
-    group.add_argument("--bitrate", type=int, default=1_000_000, help="bit rate in bit/s (default: 1000000)")
-    group.add_argument("--node", type=int, default=1, help="device node id 0..31 (default: 1)")
-
-
-def from_arguments(args: argparse.Namespace) -> CanTransport:
-    """Open the transport the :func:`add_arguments` options describe."""
-    return CanTransport.open(
-        interface=args.interface, channel=args.channel, bitrate=args.bitrate, node_id=args.node
-    )
 
 
 class CanTransport(Transport):
@@ -50,17 +27,15 @@ class CanTransport(Transport):
         node_id: int = 1,
         *,
         own_bus: bool = True,
-        listener: can.Listener | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(node_id, **kwargs)
         self.bus = bus
-        self.listener = listener  # sees every frame sent and received, e.g. a can.Logger
         self._own_bus = own_bus
         self.reassembler = CanReassembler(self.seed)
         self._tag = 0
         self.foreign = 0
-        self._where = f"CAN {getattr(bus, 'channel_info', 'bus')}"
+        self.where_text = f"CAN {getattr(bus, 'channel_info', 'bus')}"
 
     @classmethod
     def open(
@@ -72,23 +47,25 @@ class CanTransport(Transport):
         node_id: int = 1,
         **kwargs: Any,
     ) -> CanTransport:
-        """Open a python-can bus (``interface``/``channel``/``bitrate``, as python-can names them)."""
-        options: dict[str, Any] = {"interface": interface, "channel": channel}
+        """Open a python-can bus (``interface``/``channel``/``bitrate``, as python-can names them),
+        exactly as given: python-can's configuration (``CAN_*``, ``~/.canrc``) is not read here, but by
+        the command-line options (:mod:`protocol.transport.options`)."""
+        options: dict[str, Any] = {"interface": interface, "channel": channel, "ignore_config": True}
         if bitrate is not None and interface != "virtual":
             options["bitrate"] = bitrate
         if interface == "slcan":
             options["sleep_after_open"] = 0
         try:
             bus = can.Bus(**options)
-        except (can.CanError, OSError, ValueError, ImportError) as exc:
+        except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
             raise TransportError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
         transport = cls(bus, node_id, **kwargs)
-        transport._where = f"CAN {interface}:{channel}"
+        transport.where_text = f"CAN {interface}:{channel}"
         return transport
 
     @property
     def where(self) -> str:
-        return self._where
+        return self.where_text
 
     @property
     def stats(self) -> dict[str, int]:
@@ -132,6 +109,8 @@ class CanTransport(Transport):
 
     def _take(self, frame: can.Message, out: list[Message]) -> None:
         if self.listener is not None:
+            if not frame.timestamp:  # a bus that stamps nothing (the SLCAN adapter's device side)
+                frame.timestamp = time.time()
             self.listener(frame)
         if frame.is_extended_id or frame.is_remote_frame or frame.is_error_frame:
             self.foreign += 1
@@ -147,8 +126,6 @@ class CanTransport(Transport):
         out.append(message)
 
     def _close_raw(self) -> None:
-        if self.listener is not None:
-            self.listener.stop()
         if self._own_bus:
             # closing a link whose other end is gone: nothing is left to do
             with contextlib.suppress(can.CanError, OSError):

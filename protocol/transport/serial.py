@@ -1,31 +1,26 @@
-"""Serial transport: COBS frames (:mod:`protocol.framing`) over a pyserial port or URL."""
+"""Serial transport: COBS frames (:mod:`protocol.framing`) over a pyserial port or URL.
+
+A ``listener`` (``can.Logger``: ``--log FILE``) gets the messages as the CAN frames they would be
+on the CAN link: the identifiers and data of :func:`protocol.can_mapping.to_frames`, so that one
+reader and one DBC serve the logs of both links. A message is logged when it is written and when its
+frame is decoded; the COBS framing and the frame CRC are not in the log, and a frame that fails its
+CRC or does not decode is not logged (it is counted in :attr:`SerialTransport.stats`).
+"""
 
 from __future__ import annotations
 
-import argparse
+import time
 from typing import Any, Protocol
 
 import serial
 
+from protocol.can_mapping import MAX_NODE_ID, to_frames
 from protocol.errors import DecodeError, TransportClosedError, TransportError
 from protocol.framing import Deframer, encode_frame
 from protocol.messages import Message, decode
 from protocol.transport.base import Transport
 
-__all__ = ["SerialTransport", "add_arguments", "from_arguments"]
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Serial options: ``--port`` (a pyserial URL or device path), ``--baudrate``, ``--node``."""
-    group = parser.add_argument_group("serial line (pyserial)")
-    group.add_argument("--port", required=True, help="device path, pty or pyserial URL (loop://, spy://…)")
-    group.add_argument("--baudrate", type=int, default=1_000_000, help="baud rate (default: 1000000)")
-    group.add_argument("--node", type=int, default=1, help="device node id 0..31 (default: 1)")
-
-
-def from_arguments(args: argparse.Namespace) -> SerialTransport:
-    """Open the transport the :func:`add_arguments` options describe."""
-    return SerialTransport.open(url=args.port, baudrate=args.baudrate, node_id=args.node)
+__all__ = ["SerialTransport"]
 
 
 class Port(Protocol):
@@ -54,6 +49,7 @@ class SerialTransport(Transport):
         self.bad_messages = 0
         self.foreign = 0
         self.last_error: DecodeError | None = None
+        self._log_tag = 0
 
     @classmethod
     def open(cls, *, url: str, baudrate: int = 1_000_000, node_id: int = 1, **kwargs: Any) -> SerialTransport:
@@ -81,6 +77,8 @@ class SerialTransport(Transport):
             self.port.write(frame)
         except (serial.SerialException, OSError) as exc:
             raise TransportClosedError(f"serial write failed: {exc}") from exc
+        if self.listener is not None:
+            self._log(message, self.node_id, received=False)
 
     def _recv_raw(self, timeout: float) -> list[Message]:
         try:
@@ -98,16 +96,39 @@ class SerialTransport(Transport):
             raise TransportClosedError(f"serial read failed: {exc}") from exc
         out: list[Message] = []
         for frame in self.deframer.feed(data):
-            if frame.node_id != self.node_id:
+            ours = frame.node_id == self.node_id
+            if not ours:
                 self.foreign += 1
                 self.foreign_nodes.add(frame.node_id)
-                continue
+                if self.listener is None:
+                    continue
             try:
-                out.append(decode(frame.msg_id, frame.payload))
+                message = decode(frame.msg_id, frame.payload)
             except DecodeError as exc:
-                self.bad_messages += 1
-                self.last_error = exc
+                if ours:
+                    self.bad_messages += 1
+                    self.last_error = exc
+                continue
+            if self.listener is not None:
+                self._log(message, frame.node_id, received=True)
+            if ours:
+                out.append(message)
         return out
+
+    def _log(self, message: Message, node_id: int, *, received: bool) -> None:
+        """Hand ``message`` to the listener as the CAN frames it would be (see the module doc)."""
+        import can  # python-can: only for a logged link
+
+        assert self.listener is not None
+        if not 0 <= node_id <= MAX_NODE_ID:  # a serial node id no CAN identifier can carry
+            return
+        self._log_tag = (self._log_tag + 1) & 3
+        now = time.time()
+        for arbitration_id, data in to_frames(message, node_id, self.seed, self._log_tag):
+            frame = can.Message(
+                timestamp=now, arbitration_id=arbitration_id, data=data, is_extended_id=False, is_rx=received
+            )
+            self.listener(frame)
 
     def _close_raw(self) -> None:
         if self._own_port:
