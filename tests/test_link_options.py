@@ -173,6 +173,8 @@ def test_the_bus_named_by_python_cans_configuration(
         (["-i", "slcan", "-c", "/dev/does-not-exist"], "cannot open CAN bus slcan:/dev/does-not-exist"),
         (["-i", "virtual", "-c", "{channel}", "--log", "bus.unknown"], "--log: No write support"),
         (["--serial", "loop://", "--log", "bus.unknown"], "--log: No write support"),
+        (["-i", "slcan", "-c", "{pty}", "--log", "bus.unknown"], "--log: No write support"),
+        (["--serial", "{pty}", "--log", "bus.unknown"], "--log: No write support"),
         (["-i", "virtual", "-c", "{channel}", "--log", "/does-not-exist/bus.asc"], "--log: cannot write"),
     ],
 )
@@ -182,12 +184,16 @@ def test_bad_options_are_refused_and_leave_nothing_open(
     work = tmp_path / "work"
     work.mkdir()
     monkeypatch.chdir(work)
+    pty = PtyPort()  # a port that opens: the failure comes after it
     before = open_fds()
-    with pytest.raises(TransportError) as caught:
-        open_link_from(parse(*(a.format(channel=channel) for a in argv)))
+    try:
+        with pytest.raises(TransportError) as caught:
+            open_link_from(parse(*(a.format(channel=channel, pty=pty.slave_path) for a in argv)))
+    finally:
+        pty.close()
     assert str(caught.value).startswith(message), caught.value
     assert "\n" not in str(caught.value)
-    assert open_fds() <= before  # no port, pty or log file left open
+    assert open_fds() < before  # no port, pty or log file left open (and the test's pty closed)
     assert channel not in can.interfaces.virtual.channels  # no bus left on the channel
     assert list(work.iterdir()) == []  # and no log file left behind
 
