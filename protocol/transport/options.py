@@ -12,7 +12,8 @@ device): one set, parsed and opened here.
   link; ``--can`` asks for the bus the configuration alone names.
 - ``--node N`` — the device's node id on the link; ``--log FILE`` — a bus log of every frame the
   link sends and receives, written by python-can (``can.Logger``: the format by the extension,
-  ``.asc``, ``.blf``, ``.log``, ``.csv``, ``.mf4``, ``.trc``, ``.txt``, ``.gz``). On a serial link
+  ``.asc``, ``.blf``, ``.log``, ``.csv``, ``.mf4``, ``.trc``, ``.txt``, ``.gz``; ``.csv`` keeps no
+  Tx/Rx direction, ``.asc``, ``.blf``, ``.log`` and ``.trc`` do). On a serial link
   the messages are logged as the CAN frames they would be on the CAN link (see
   :mod:`protocol.transport.serial`).
 
@@ -110,12 +111,13 @@ def add_link_arguments(parser: argparse.ArgumentParser, *, device: bool = False)
         "--log",
         metavar="FILE",
         default=None,
-        help="write a bus log of every frame sent and received, with python-can's writers (by the "
-        "extension: .asc, .blf, .log, .csv …); a serial link's messages as the CAN frames they would be",
+        help="write a bus log of every frame the link sends and receives (the in-process link too), with "
+        "python-can's writers, the format by the extension (.asc, .blf, .log, .csv …); on a serial link "
+        "its messages as the CAN frames they would be",
     )
     can.cli.add_bus_arguments(
         parser,
-        group_title="bus arguments (python-can)"
+        group_title=f"bus arguments (python-can; a bit rate given nowhere is {DEFAULT_BITRATE})"
         + (": -i slcan -c pty presents an SLCAN adapter on a new pty" if device else ""),
     )
 
