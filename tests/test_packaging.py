@@ -259,7 +259,7 @@ WITHOUT_POSIX = """
         ("run", host, ["run", "--start", "0,0", "--goal", "10,0", "--method", "linear", "--json"]),
         ("plan", host, ["plan", "--start", "0,0", "--goal", "90,0", "--method", "exact", "--json",
                         "--output", "plan.json"]),
-        ("serve", device, ["serve", "--can", "virtual:no-posix", "--lockstep", "--duration", "0.05",
+        ("serve", device, ["serve", "-i", "virtual", "-c", "no-posix", "--lockstep", "--duration", "0.05",
                            "--status-every", "0"]),
     ):
         out = io.StringIO()
