@@ -25,7 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
-MOVE = ["--start", "0,0", "--goal", "90,0", "--method", "equal-time", "--compare", "linear"]
+MOVE = ["--start", "0,0", "--goal", "90,0", "--compare", "linear"]  # the default motion against linear
 
 
 def armhost() -> str:

@@ -101,7 +101,7 @@ VERIFY_TIMEOUT_S = 120.0  # `rerun rrd verify` of a recording (s)
 ARM_RATE_HZ = 50.0  # poses of the 3D arm per second of sim_time
 
 JOINTS = ("θ0", "θ1", "θ2")
-_SCALARS = {
+_SCALARS: dict[str, type[np.generic]] = {
     "rate_hz": np.float64,
     "start_tick": np.int64,
     "end_tick": np.int64,
@@ -112,7 +112,7 @@ _SCALARS = {
     "retransmissions": np.int64,
     "tracking_bound_rad": np.float64,
 }
-_ARRAYS = {
+_ARRAYS: dict[str, type[np.generic]] = {
     "planned_t": np.float64,
     "planned_q": np.float64,
     "telemetry_tick": np.int64,

@@ -13,7 +13,8 @@ Everything this package raises on bad input or a broken link derives from :class
      │    └── DeviceFaultError                     the device reported a latched fault
      └── TransportError                            the link itself failed
           ├── TransportTimeoutError (also TimeoutError)
-          └── TransportClosedError                 the port or bus is closed, or the peer went away
+          ├── TransportClosedError                 the port or bus is closed, or the peer went away
+          └── PtyUnavailableError                  no POSIX pseudo-terminals here (Windows)
 """
 
 from __future__ import annotations
@@ -76,3 +77,7 @@ class TransportTimeoutError(TransportError, TimeoutError):
 
 class TransportClosedError(TransportError):
     """The transport is closed, or the peer closed its end."""
+
+
+class PtyUnavailableError(TransportError):
+    """This platform has no POSIX pseudo-terminals (Windows): the pty links cannot be made."""

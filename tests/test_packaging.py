@@ -261,11 +261,15 @@ WITHOUT_POSIX = """
                         "--output", "plan.json"]),
         ("serve", device, ["serve", "-i", "virtual", "-c", "no-posix", "--lockstep", "--duration", "0.05",
                            "--status-every", "0"]),
+        ("run on a pty", host, ["run", "--start", "0,0", "--goal", "10,0", "--method", "linear",
+                                "--transport", "serial"]),
+        ("serve on a pty", device, ["serve", "--serial", "pty", "--duration", "0.05"]),
+        ("slcan on a pty", device, ["serve", "-i", "slcan", "-c", "pty", "--duration", "0.05"]),
     ):
-        out = io.StringIO()
-        with contextlib.redirect_stdout(out):
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             code = main(argv)
-        results[name] = (code, out.getvalue())
+        results[name] = (code, out.getvalue(), err.getvalue())
     results["loaded"] = sorted(n for n in ("fcntl", "termios", "tty", "pty") if sys.modules.get(n))
     print(json.dumps(results))
 """
@@ -284,6 +288,10 @@ def test_default_paths_run_without_the_posix_only_modules(tmp_path: Path) -> Non
     written = tmp_path / "plan.json"
     assert json.loads(written.read_text(encoding="utf-8")) == json.loads(results["plan"][1])
     assert "stopped after 50 ticks" in results["serve"][1]
+    for name in ("run on a pty", "serve on a pty", "slcan on a pty"):  # what needs a pty says so
+        code, _, err = results[name]
+        assert code == 1 and err.count("\n") == 1, results[name]
+        assert err.startswith("error: a pseudo-terminal (pty) needs a POSIX system"), err
     if os.name == "posix":  # without fchmod the mode is mkstemp's 0600; with it, open()'s
         umask = os.umask(0)
         os.umask(umask)

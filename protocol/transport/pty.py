@@ -8,13 +8,20 @@ any process) opens with pyserial, exactly as it would open a USB-serial adapter.
 from __future__ import annotations
 
 import array
-import fcntl
 import os
 import select
-import termios
-import tty
 
-from protocol.errors import TransportClosedError
+from protocol.errors import PtyUnavailableError, TransportClosedError
+
+try:
+    import fcntl
+    import termios
+    import tty
+except ImportError as exc:  # Windows: no pseudo-terminals
+    raise PtyUnavailableError(
+        "a pseudo-terminal (pty) needs a POSIX system such as Linux or macOS; here, use a python-can "
+        "bus (the default in-process virtual bus, or -i/-c) or a real serial port (--serial PORT)"
+    ) from exc
 
 __all__ = ["PtyPort"]
 
