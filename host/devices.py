@@ -154,6 +154,8 @@ class VirtualController(Controller):
                 progress=progress,
             )
             self.device_s += clock()
+            if rig.endpoint is not None:  # the controller's own event log, "tick N: …" lines
+                samples.device_events = list(rig.endpoint.events)
             return samples
         finally:
             host_link.close()

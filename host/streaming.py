@@ -59,6 +59,7 @@ class PathSamples:
     applied: int = 0
     retransmissions: int = 0
     tracking_bound_rad: float = math.nan  # the error the loop stays within if it follows (tracking_bound)
+    device_events: list[str] = field(default_factory=list)  # the controller's own log, where it is in reach
 
 
 def tracking_bound(info: JointInfo | None, *, acceleration_limit: float, velocity_limit: float,

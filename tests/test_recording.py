@@ -292,7 +292,7 @@ def test_the_controllers_own_event_log_is_recorded_at_its_ticks(
     comparison: Comparison, tmp_path: Path
 ) -> None:
     first = copy.copy(comparison.samples[0])
-    first.device_events = [  # type: ignore[attr-defined]  # what DeviceEndpoint.events holds
+    first.device_events = [  # what DeviceEndpoint.events holds
         "tick 3: session 7 opened",
         f"tick {first.start_tick + 40}: fault TRACKING: tracking error over the limit",
     ]
@@ -308,6 +308,22 @@ def test_the_controllers_own_event_log_is_recorded_at_its_ticks(
         "controller: fault TRACKING: tracking error over the limit",
     ) in events
     assert spans_on_sim_time(path)[first.method][0] == 0  # tick 3 is the path's (and run's) first
+
+
+def test_a_virtual_controllers_event_log_reaches_the_recording(
+    comparison: Comparison, recording: tuple[Path, str]
+) -> None:
+    """The in-process controller's own protocol events (its session opening, the end of the stream)
+    are in each path's text log, at the controller's ticks, beside what the host saw."""
+    path, _ = recording
+    for s in comparison.samples:
+        assert s.device_events, s.method
+        events = text_log(path, s.method)
+        controller = [(tick, text) for tick, _, text in events if text.startswith("controller: ")]
+        assert len(controller) == len(s.device_events)
+        assert any("session" in text and "opened" in text for _, text in controller), controller
+        opened = next(tick for tick, text in controller if "opened" in text)
+        assert 0 <= opened <= s.start_tick
 
 
 # --- replay equals what run printed, or fails loudly ----------------------------------------------
