@@ -311,19 +311,30 @@ def optimal_motion(
         for t in traces
         if t.project is not None and t.project.duration_s <= deadline + 1e-9
     }
-    cheapest = min(planned.values(), default=math.inf)
     infeasible: MotionInfeasibleError | None = None
+    tried: set[int] = set()  # candidates whose timing was attempted
+
+    def excluded(t: _Trace, cheapest: float) -> bool:
+        return t is not linear and planned.get(id(t), 0.0) > (1 + PLANNED_SPREAD) * cheapest
+
+    while True:  # the cheapest as planned first; should it not time, then those it excluded
+        alive = [planned[id(t)] for t in traces if id(t) in planned and (id(t) not in tried or t.screened)]
+        cheapest = min(alive, default=math.inf)
+        todo = [t for t in traces if id(t) not in tried and not excluded(t, cheapest)]
+        if not todo:
+            break
+        for t in todo:
+            tried.add(id(t))
+            try:
+                t.screened = timed(t.trace, SCREEN_STATIONS, 1)
+            except MotionInfeasibleError as exc:
+                t.note, infeasible = str(exc), exc
+            except TrajectoryError as exc:
+                t.note = str(exc)
     for t in traces:
-        if t is not linear and planned.get(id(t), 0.0) > (1 + PLANNED_SPREAD) * cheapest:
+        if id(t) not in tried:
             excess = 100 * (planned[id(t)] / cheapest - 1)
             t.note = f"not timed: as planned it costs {excess:.1f}% more than the cheapest candidate"
-            continue
-        try:
-            t.screened = timed(t.trace, SCREEN_STATIONS, 1)
-        except MotionInfeasibleError as exc:
-            t.note, infeasible = str(exc), exc
-        except TrajectoryError as exc:
-            t.note = str(exc)
     timings["screen"] = (clock() - t0) * 1e3
     ranked = sorted((t for t in traces if t.screened is not None), key=lambda t: t.screened.energy.supply_j)  # type: ignore[union-attr]
     if not ranked:
@@ -380,14 +391,20 @@ def optimal_motion(
         floor = linear.timed.energy.supply_j
         if result.energy.supply_j > floor:
             chosen, result = linear.name, linear.timed
+    trajectory, energy = result.trajectory, result.energy
+    for t in traces:  # and a candidate as the paper times it, where that arrives and spends less
+        if id(t) in planned and planned[id(t)] < energy.supply_j:
+            assert t.project is not None
+            trajectory, energy = t.project, window_energy(robot, t.project, window)
+            chosen = f"{t.name}, as planned"
     timings["timing"] = (clock() - t0) * 1e3
     baseline = window_energy(robot, linear.project, window).supply_j
     candidates = tuple(_summary(robot, t, window, deadline) for t in traces)
     timings["total"] = (clock() - began) * 1e3
     return OptimalMotion(
-        result.trajectory,
+        trajectory,
         chosen,
-        result.energy,
+        energy,
         window,
         deadline,
         baseline,

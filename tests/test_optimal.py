@@ -125,6 +125,22 @@ def test_on_the_rig_never_above_the_optimally_timed_straight_line(
     assert ours < measured_energy(robot, baseline, m.window_s)
 
 
+@pytest.mark.parametrize("deadline", [3.1, 3.145, 3.3])
+def test_never_above_a_grid_method_as_the_paper_times_it(
+    robot: Robot, grid_1deg: Grid, costs: np.ndarray, deadline: float
+) -> None:
+    """A deadline the paper's long path meets as it times it (3.063 s) but its energy-optimal timing
+    cannot (3.145 s) once left the optimal motion with the straight line alone, 30% above the
+    paper's method: a candidate that cannot be timed no longer excludes the others, and every
+    candidate as planned is itself a motion that arrives."""
+    m = motion(robot, grid_1deg, costs, (3, 90), (11, -79), deadline_s=deadline)
+    assert m.trajectory.duration_s <= deadline
+    planned = [c.project_energy_j for c in m.candidates if c.project_energy_j is not None]
+    assert len(planned) >= 3
+    assert m.energy.supply_j <= min(planned)
+    assert m.saving_pct > 25
+
+
 def test_more_time_never_saves_less(robot: Robot, grid_1deg: Grid, costs: np.ndarray) -> None:
     """With a later deadline the motion may take longer where that pays, never losing what it saved
     (in joules: the window grows with the deadline, so the same joules are a smaller percentage)."""
