@@ -2,4 +2,5 @@
 
 from host.cli import entry
 
-entry()
+if __name__ == "__main__":  # a process-pool worker started by "spawn" imports this as __mp_main__
+    entry()

@@ -18,8 +18,11 @@ Everything this package raises on bad input, a failed stream or a bad file deriv
      │                                      the joint, the figure and where
      ├── StreamError                        a stream could not be completed (the device faulted or
      │                                      fell silent, the link failed)
-     └── RecordingError                     a recording that cannot be written, or a file that is not
-                                            a readable armsim recording
+     ├── RecordingError                     a recording that cannot be written, or a file that is not
+     │                                      a readable armsim recording
+     └── AtlasError (also ValueError)       an atlas that cannot be run or read: a bad move list or
+                                            moves file, a store that is not an atlas, a resume whose
+                                            settings differ from the stored ones, a batch that failed
 """
 
 from __future__ import annotations
@@ -60,3 +63,8 @@ class StreamError(HostError):
 
 class RecordingError(HostError):
     """A recording that cannot be written, or a file that is not a readable armsim recording."""
+
+
+class AtlasError(HostError, ValueError):
+    """An atlas that cannot be run or read (bad moves, a store that is not an atlas or was made with
+    other settings, a failed batch); the message names the option, file or line."""

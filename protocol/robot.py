@@ -18,7 +18,16 @@ from typing import Any
 
 from protocol.errors import RobotDescriptionError
 
-__all__ = ["DEFAULT_ROBOT_FILE", "Actuator", "GridSpec", "JointLimits", "Robot", "load_robot", "parse_robot"]
+__all__ = [
+    "DEFAULT_ROBOT_FILE",
+    "Actuator",
+    "GridSpec",
+    "JointLimits",
+    "Robot",
+    "load_robot",
+    "parse_robot",
+    "robot_text",
+]
 
 DEFAULT_ROBOT_FILE = "paper_arm.toml"
 
@@ -120,17 +129,8 @@ def load_robot(path: str | Path | None = None) -> Robot:
 
     Raises :class:`RobotDescriptionError` for an unreadable file, invalid TOML, or a bad key.
     """
-    if path is None:
-        text = resources.files("protocol.data").joinpath(DEFAULT_ROBOT_FILE).read_text("utf-8")
-        where = DEFAULT_ROBOT_FILE
-    else:
-        where = str(path)
-        try:
-            text = Path(path).read_text("utf-8")
-        except OSError as exc:
-            raise RobotDescriptionError(f"cannot read robot file {where!r}: {exc.strerror}") from exc
-        except UnicodeDecodeError as exc:
-            raise RobotDescriptionError(f"robot file {where!r} is not UTF-8 text") from exc
+    where = DEFAULT_ROBOT_FILE if path is None else str(path)
+    text = robot_text(path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -141,6 +141,20 @@ def load_robot(path: str | Path | None = None) -> Robot:
         error = RobotDescriptionError(f"{exc} (in robot file {where!r})")
         error.key = exc.key
         raise error from exc
+
+
+def robot_text(path: str | Path | None = None) -> str:
+    """The text of a robot description file; ``None``: the packaged paper arm's. Raises
+    :class:`RobotDescriptionError` for a file that cannot be read or is not UTF-8 text."""
+    if path is None:
+        return resources.files("protocol.data").joinpath(DEFAULT_ROBOT_FILE).read_text("utf-8")
+    where = str(path)
+    try:
+        return Path(path).read_text("utf-8")
+    except OSError as exc:
+        raise RobotDescriptionError(f"cannot read robot file {where!r}: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise RobotDescriptionError(f"robot file {where!r} is not UTF-8 text") from exc
 
 
 def parse_robot(data: dict[str, Any]) -> Robot:

@@ -25,8 +25,8 @@ if TYPE_CHECKING:
 
 __all__ = ["entry", "main"]
 
-SUBCOMMANDS = ("plan", "run", "replay", "reproduce")
-VALUE_MAY_BE_NEGATIVE = ("--start", "--goal")
+SUBCOMMANDS = ("plan", "run", "replay", "reproduce", "atlas")
+VALUE_MAY_BE_NEGATIVE = ("--start", "--goal", "--goals-from")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,193 @@
+"""The atlas's store: a directory that is an append-only Parquet dataset.
+
+- ``_manifest.json``: the move list, the settings and the robot file's digest (and, for people, how
+  the moves were made and which code started the atlas). Written once, atomically, when the atlas
+  starts; a resume must bring the same moves, settings and robot, or it is refused.
+- ``batch-<first move>-<moves>.parquet``: one file per finished batch, every row of its moves (one
+  per move × method, :data:`SCHEMA`). Written to a hidden temporary name in the directory, synced
+  and renamed: a reader, or a resume after a SIGKILL at any moment, sees a batch whole or not at
+  all. A leftover temporary file (the kill came mid-write) is removed on the next open.
+
+The names starting with ``_`` and ``.`` are what pyarrow's dataset discovery skips, so the directory
+reads back as one table::
+
+    import pyarrow.parquet as pq
+    table = pq.read_table("DIR")                     # every stored row
+    table = table.sort_by([("move_id", "ascending"), ("method", "ascending")])
+    rows = table.to_pylist()                         # or: duckdb.sql("SELECT * FROM 'DIR/*.parquet'")
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa  # type: ignore[import-untyped]
+import pyarrow.parquet as pq  # type: ignore[import-untyped]
+
+from host.atlas.moves import Move
+from host.errors import AtlasError
+
+__all__ = ["FORMAT", "MANIFEST", "SCHEMA", "Store", "read_table"]
+
+FORMAT = "armsim-atlas/1"
+MANIFEST = "_manifest.json"
+COMPARED = ("format", "robot_digest", "settings", "moves")  # what a resume must bring unchanged
+
+SCHEMA = pa.schema(
+    [
+        ("move_id", pa.int64()),
+        ("start_theta1_deg", pa.float64()),
+        ("start_theta2_deg", pa.float64()),
+        ("goal_theta1_deg", pa.float64()),
+        ("goal_theta2_deg", pa.float64()),
+        ("move_length_deg", pa.float64()),
+        ("method", pa.string()),
+        ("status", pa.string()),  # ok, infeasible (cannot be planned or produced), failed (stream)
+        ("infeasible", pa.bool_()),
+        ("reason", pa.string()),
+        ("deadline_s", pa.float64()),
+        ("window_s", pa.float64()),  # the window it was measured over: the shared one unless late
+        ("energy_j", pa.float64()),  # supply energy over the window, the power analyzer's
+        ("predicted_energy_j", pa.float64()),  # the host's energy model's
+        ("prediction_error_pct", pa.float64()),
+        ("copper_loss_j", pa.float64()),
+        ("duration_s", pa.float64()),
+        ("max_tracking_error_rad", pa.float64()),
+        ("tracking_bound_rad", pa.float64()),
+        ("tracking_ok", pa.bool_()),
+        ("saturated_s", pa.float64()),
+        ("setpoints", pa.int64()),
+        ("applied", pa.int64()),
+        ("moves", pa.int64()),  # grid moves of a grid path
+        ("grid_cost", pa.float64()),
+        ("arrives_by_deadline", pa.bool_()),
+        ("late", pa.bool_()),
+        ("saving_pct", pa.float64()),  # supply energy saved against linear over the shared window
+        ("copper_saving_pct", pa.float64()),
+        ("code_version", pa.string()),
+        ("robot_digest", pa.string()),
+    ]
+)
+
+
+def read_table(directory: str | Path) -> pa.Table:
+    """Every stored row, sorted by move and method (the order does not depend on which batch
+    finished first); :class:`AtlasError` if ``directory`` is not an atlas."""
+    path = Path(directory)
+    if not (path / MANIFEST).is_file():
+        raise AtlasError(f"{directory} is not an atlas (no {MANIFEST})")
+    files = sorted(path.glob("batch-*.parquet"))
+    if not files:
+        return SCHEMA.empty_table()
+    try:
+        table = pq.read_table(path, schema=SCHEMA)
+    except (OSError, pa.ArrowException) as exc:
+        raise AtlasError(f"{directory}: cannot read the stored rows: {exc}") from None
+    return table.sort_by([("move_id", "ascending"), ("method", "ascending")])
+
+
+class Store:
+    """An atlas directory opened for appending (see the module doc)."""
+
+    def __init__(self, directory: str | Path, manifest: dict[str, Any], *, resume: bool) -> None:
+        self.path = Path(directory)
+        manifest = {"format": FORMAT, **manifest}
+        existing = self.path / MANIFEST
+        if existing.is_file():
+            if not resume:
+                raise AtlasError(
+                    f"--out: {directory} already holds an atlas; --resume continues it, "
+                    "or choose another --out"
+                )
+            self.manifest = self._check(existing, manifest)
+        else:
+            if resume and self.path.exists() and any(self.path.iterdir()):
+                raise AtlasError(f"--resume: {directory} is not an atlas (no {MANIFEST})")
+            if self.path.exists() and any(self.path.iterdir()):
+                raise AtlasError(f"--out: {directory} is not empty and holds no atlas")
+            try:
+                self.path.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise AtlasError(f"--out: cannot create {directory}: {exc.strerror or exc}") from None
+            self._write_atomically(existing, (json.dumps(manifest, indent=1) + "\n").encode("utf-8"))
+            self.manifest = manifest
+        for leftover in self.path.glob(".batch-*.tmp"):  # a write a kill interrupted
+            leftover.unlink(missing_ok=True)
+
+    def _check(self, existing: Path, manifest: dict[str, Any]) -> dict[str, Any]:
+        try:
+            stored = json.loads(existing.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise AtlasError(f"--resume: cannot read {existing}: {exc}") from None
+        if not isinstance(stored, dict):
+            raise AtlasError(f"--resume: {existing} is not an atlas manifest")
+        differ = [key for key in COMPARED if stored.get(key) != manifest.get(key)]
+        if differ:
+            detail = []
+            if "settings" in differ and isinstance(stored.get("settings"), dict):
+                was, now = stored["settings"], manifest["settings"]
+                detail = [f"{k} {was.get(k)!r} → {now.get(k)!r}" for k in now if was.get(k) != now.get(k)]
+            if "moves" in differ:
+                detail.append(
+                    f"{len(stored.get('moves') or [])} moves → {len(manifest['moves'])} (or other ones)"
+                )
+            if "robot_digest" in differ:
+                detail.append("another robot file")
+            raise AtlasError(
+                f"--resume: {self.path} was started with other {' and '.join(differ)}"
+                + (f" ({'; '.join(detail)})" if detail else "")
+                + ": run with the settings it was started with, or choose another --out"
+            )
+        return stored
+
+    @property
+    def moves(self) -> list[Move]:
+        return [Move.from_json(k, item) for k, item in enumerate(self.manifest["moves"])]
+
+    def stored_moves(self) -> set[int]:
+        """The ids of the moves whose rows are stored."""
+        ids: set[int] = set()
+        for file in sorted(self.path.glob("batch-*.parquet")):
+            try:
+                column = pq.read_table(file, columns=["move_id"]).column("move_id")
+            except (OSError, pa.ArrowException) as exc:
+                raise AtlasError(f"{file}: cannot read: {exc}") from None
+            ids.update(column.to_pylist())
+        return ids
+
+    def append(self, rows: list[dict[str, Any]]) -> Path:
+        """Store one finished batch's rows as one file, atomically; returns its path."""
+        if not rows:
+            raise AtlasError("an empty batch")
+        table = pa.Table.from_pylist(rows, schema=SCHEMA)
+        ids = sorted({int(r["move_id"]) for r in rows})
+        target = self.path / f"batch-{ids[0]:07d}-{len(ids)}.parquet"
+        sink = pa.BufferOutputStream()
+        pq.write_table(table, sink)
+        self._write_atomically(target, sink.getvalue().to_pybytes())
+        return target
+
+    def _write_atomically(self, target: Path, data: bytes) -> None:
+        tmp = self.path / f".batch-{target.name}.{os.getpid()}.tmp"
+        try:
+            with open(tmp, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, target)
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)
+            raise AtlasError(f"--out: cannot write {target}: {exc.strerror or exc}") from None
+        try:  # the rename itself must survive a crash of the machine, not only of the process
+            fd = os.open(self.path, os.O_RDONLY)
+        except OSError:
+            return
+        try:
+            os.fsync(fd)
+        except OSError:
+            pass
+        finally:
+            os.close(fd)
