@@ -30,20 +30,22 @@ def _savings(rows: list[dict[str, Any]], method: str) -> list[dict[str, Any]]:
     return [r for r in rows if r["method"] == method and r["saving_pct"] is not None]
 
 
-def _norm(plt: Any, values: list[float]) -> Any:
-    from matplotlib.colors import TwoSlopeNorm
+def _norm(values: list[float]) -> Any:
+    """A colour scale centred on 0 (no saving), as far either way: a small loss looks small."""
+    from matplotlib.colors import CenteredNorm
 
-    lo, hi = min([*values, -1e-6]), max([*values, 1e-6])
-    return TwoSlopeNorm(vcenter=0.0, vmin=lo, vmax=hi)
+    return CenteredNorm(vcenter=0.0, halfrange=max([abs(v) for v in values] + [1e-6]))
 
 
 def _map(plt: Any, rows: list[dict[str, Any]], manifest: dict[str, Any]) -> Any:
     methods = [m for m in manifest["settings"]["methods"] if m != BASELINE]
     cols = min(2, len(methods)) or 1
     lines = -(-len(methods) // cols) or 1
-    fig, axes = plt.subplots(lines, cols, figsize=(5.6 * cols, 3.6 * lines), dpi=110, squeeze=False)
+    fig, axes = plt.subplots(
+        lines, cols, figsize=(5.6 * cols, 3.8 * lines), dpi=110, squeeze=False, layout="constrained"
+    )
     values = [float(r["saving_pct"]) for m in methods for r in _savings(rows, m)]
-    norm = _norm(plt, values or [0.0])
+    norm = _norm(values)
     source = manifest.get("source") or {}
     grid_atlas = source.get("kind") == "goals"
     image = None

@@ -1,0 +1,327 @@
+"""``armhost atlas``: a small atlas on a local Dask cluster, killed with SIGKILL and resumed, run on a
+real scheduler and two workers in separate processes (one killed mid-run), and its bad inputs."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from host.atlas.engine import Job, Settings, run_batch
+from host.atlas.moves import Move, goal_grid, read_moves_file, sample_moves
+from host.atlas.store import MANIFEST, read_table
+from host.cli import main
+from host.errors import AtlasError
+from host.grid import Grid
+from protocol.robot import Robot, robot_text
+
+# five sampled moves, three motions each (the optimum, the paper's path and linear): a few seconds
+ATLAS = ["atlas", "--moves", "5", "--seed", "7", "--method", "optimal", "--method", "paper", "--batch", "1"]
+ARMHOST = [sys.executable, "-m", "host"]
+
+
+def armhost(*argv: str, **kw: Any) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*ARMHOST, *argv], capture_output=True, text=True, timeout=120, **kw)
+
+
+def rows(directory: Path) -> list[dict[str, Any]]:
+    return read_table(directory).to_pylist()  # type: ignore[no-any-return]
+
+
+def wait_for(predicate: Any, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.05)
+
+
+def batch_files(directory: Path) -> list[Path]:
+    return sorted(directory.glob("batch-*.parquet"))
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict[str, Any]]]:
+    """The uninterrupted run, on the default local cluster (two worker processes)."""
+    out = tmp_path_factory.mktemp("atlas") / "ref"
+    done = armhost(*ATLAS, "--out", str(out), "--json")
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["ran_moves"] == 5
+    return out, rows(out)
+
+
+def test_local_atlas_stores_every_move_and_method_once(reference: tuple[Path, list[dict[str, Any]]]) -> None:
+    out, table = reference
+    assert sorted((r["move_id"], r["method"]) for r in table) == [
+        (m, method) for m in range(5) for method in ("linear", "optimal", "paper")
+    ]
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert len(batch_files(out)) == 5  # --batch 1: one file per move
+    for r in table:
+        assert r["status"] == "ok" and not r["infeasible"] and r["reason"] is None
+        assert r["robot_digest"] == manifest["robot_digest"] and r["code_version"]
+        assert r["window_s"] >= r["deadline_s"] >= r["duration_s"] - 1e-9  # the default: slowest
+        assert r["applied"] == r["setpoints"] > 0 and isinstance(r["tracking_ok"], bool)
+        assert 0 < r["copper_loss_j"] < r["energy_j"]
+        assert abs(r["predicted_energy_j"] / r["energy_j"] - 1) < 0.05
+        # no saving for the baseline, nor from a path the arm did not follow within its bound (on
+        # move 0 the optimal motion's tracking error is 0.015 rad against a 0.012 rad bound)
+        assert (r["saving_pct"] is None) == (r["method"] == "linear" or not r["tracking_ok"])
+    by = {(r["move_id"], r["method"]): r for r in table}
+    for m in range(5):  # one window per move: every method compared over the same one
+        assert len({by[(m, x)]["window_s"] for x in ("linear", "optimal", "paper")}) == 1
+        lin, paper = by[(m, "linear")], by[(m, "paper")]
+        assert paper["saving_pct"] == pytest.approx(100 * (1 - paper["energy_j"] / lin["energy_j"]))
+    # pyarrow alone reads the directory back (the manifest is skipped)
+    import pyarrow.parquet as pq
+
+    assert pq.read_table(out).num_rows == len(table)
+
+
+def test_rows_do_not_depend_on_the_batch_or_the_process(
+    reference: tuple[Path, list[dict[str, Any]]], robot: Robot
+) -> None:
+    """A move's rows, run here alone and after another move, equal the workers' bit for bit."""
+    out, table = reference
+    manifest = json.loads((out / MANIFEST).read_text())
+    settings = Settings(**{**manifest["settings"], "methods": tuple(manifest["settings"]["methods"])})
+    job = Job.of(robot_text(None), settings, table[0]["code_version"])
+    assert job.robot_digest == manifest["robot_digest"]
+    moves = [Move.from_json(k, m) for k, m in enumerate(manifest["moves"])]
+    alone = run_batch(job, [moves[3]])
+    after = run_batch(job, [moves[1], moves[3]])[3:]
+    stored = sorted((r for r in table if r["move_id"] == 3), key=lambda r: r["method"])
+    for got in (alone, after):
+        got = sorted(got, key=lambda r: r["method"])
+        assert [{k: r.get(k) for k in stored[0]} for r in got] == stored
+
+
+def test_report_prints_the_distribution_and_draws_the_figures(
+    reference: tuple[Path, list[dict[str, Any]]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out, table = reference
+    assert main(["atlas", "report", str(out), "--json", "--figures", str(tmp_path / "fig")]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    paper = next(m for m in doc["methods"] if m["method"] == "paper")
+    savings = sorted(r["saving_pct"] for r in table if r["method"] == "paper")
+    q = paper["saving_pct"]
+    assert q["min"] == savings[0] and q["max"] == savings[-1] and q["median"] == savings[2]
+    assert q["min"] <= q["q1"] <= q["median"] <= q["q3"] <= q["max"]
+    assert paper["loses_share"] == sum(s < 0 for s in savings) / 5
+    assert paper["worst"][0]["saving_pct"] == savings[0]
+    assert paper["over_optimal_pct"]["min"] >= -1.0  # the model's optimum: the rig agrees within ~1%
+    for name in doc["figures"]:
+        assert Path(name).stat().st_size > 10_000
+    assert main(["atlas", "report", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "atlas of 5 of 5 moves" in text and "worst for paper" in text
+
+
+def test_sigkill_at_a_random_moment_then_resume_gives_the_same_table(
+    reference: tuple[Path, list[dict[str, Any]]], tmp_path: Path
+) -> None:
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [*ARMHOST, "-q", *ATLAS, "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,  # its cluster's processes too: checked gone below
+    )
+    try:
+        wait_for(lambda: len(batch_files(out)) >= 1 or proc.poll() is not None, 90, "the first batch")
+        assert proc.poll() is None, proc.communicate()[1]
+        delay = random.uniform(0.0, 1.0)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGKILL)
+        assert proc.wait(10) == -signal.SIGKILL, f"finished before the kill ({delay:.2f} s after a batch)"
+    finally:
+        proc.kill()
+        proc.wait()
+    # the local cluster's worker processes notice their parent is gone and leave
+    wait_for(lambda: not _group_alive(proc.pid), 30, "the killed run's worker processes to exit")
+    stored = len(batch_files(out))
+    assert 1 <= stored < 5, f"{stored} batches stored when killed {delay:.2f} s after the first"
+    resumed = armhost(*ATLAS, "--out", str(out), "--resume", "--json")
+    assert resumed.returncode == 0, resumed.stderr
+    assert json.loads(resumed.stdout)["ran_moves"] == 5 - stored
+    assert rows(out) == reference[1]
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def test_scheduler_and_two_workers_lose_no_move_when_one_is_killed(
+    reference: tuple[Path, list[dict[str, Any]]], tmp_path: Path
+) -> None:
+    dask = Path(sys.executable).with_name("dask")
+    address_file = tmp_path / "scheduler.json"
+    common = ["--no-dashboard", "--host", "127.0.0.1"]
+    procs: list[subprocess.Popen[bytes]] = []
+
+    def start(*argv: str) -> subprocess.Popen[bytes]:
+        p = subprocess.Popen([str(dask), *argv], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        procs.append(p)
+        return p
+
+    out = tmp_path / "cluster"
+    try:
+        start("scheduler", "--port", "0", "--scheduler-file", str(address_file), *common)
+        wait_for(address_file.exists, 60, "the scheduler's address file")
+        wait_for(lambda: "address" in address_file.read_text(), 10, "the address")
+        address = json.loads(address_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        workers = [
+            start("worker", "--scheduler-file", str(address_file), "--nthreads", "1", "--no-nanny", *common)
+            for _ in range(2)
+        ]
+        run = subprocess.Popen(
+            [*ARMHOST, *ATLAS, "--out", str(out), "--scheduler", address, "--json"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        wait_for(lambda: len(batch_files(out)) >= 1 or run.poll() is not None, 90, "the first batch")
+        assert run.poll() is None, "the atlas finished before a worker could be killed"
+        workers[0].send_signal(signal.SIGKILL)
+        assert workers[0].wait(10) == -signal.SIGKILL
+        stdout, stderr = run.communicate(timeout=120)
+        assert run.returncode == 0, stderr
+        assert json.loads(stdout)["ran_moves"] == 5
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+    table = rows(out)
+    assert sorted(r["move_id"] for r in table) == sorted(m for m in range(5) for _ in range(3))  # once each
+    assert table == reference[1]
+
+
+def test_goal_grid_and_sampled_moves(robot: Robot, grid_1deg: Grid) -> None:
+    grid = goal_grid(grid_1deg, ("0", "0"), "90")
+    assert len(grid) == 3 * 5 - 1 and all(m.start == ("0", "0") and m.goal != m.start for m in grid)
+    assert [m.id for m in grid] == list(range(14))
+    a, b = sample_moves(grid_1deg, 50, 3), sample_moves(grid_1deg, 50, 3)
+    assert a == b != sample_moves(grid_1deg, 50, 4)
+    for m in a:
+        grid_1deg.index_of(m.start, "start")  # on the grid, inside the limits
+        assert m.start != m.goal
+    fine = sample_moves(Grid.for_robot(robot, "0.5"), 20, 1)
+    assert any("." in x for m in fine for x in (*m.start, *m.goal))  # exact half degrees as text
+
+
+def test_moves_files(tmp_path: Path) -> None:
+    csv = tmp_path / "moves.csv"
+    csv.write_text(
+        "# two moves\nstart_theta1,start_theta2,goal_theta1,goal_theta2,note\n0,0,90,0,a\n\n45,-90,10,30,b\n"
+    )
+    assert [(m.start, m.goal) for m in read_moves_file(str(csv))] == [
+        (("0", "0"), ("90", "0")),
+        (("45", "-90"), ("10", "30")),
+    ]
+    js = tmp_path / "moves.json"
+    js.write_text(json.dumps([{"start": [0, 0], "goal": [90.5, "-10"]}]))
+    assert [(m.start, m.goal) for m in read_moves_file(str(js))] == [(("0", "0"), ("90.5", "-10"))]
+    for text, message in (
+        ("start_theta1,start_theta2,goal_theta1\n0,0,90\n", "missing goal_theta2"),
+        ("start_theta1,start_theta2,goal_theta1,goal_theta2\n0,0,ninety,0\n", ":2: goal_theta1: 'ninety'"),
+        ("start_theta1,start_theta2,goal_theta1,goal_theta2\n0,0,90\n", ":2: 3 fields"),
+        ("start_theta1,start_theta2,goal_theta1,goal_theta2\n", "holds no moves"),
+        ('[{"start": [0, 0]}]', "move 0: expected"),
+        ('[{"start": [0, 0], "goal": [1, "inf"]}]', "not a finite angle"),
+        ("[1, 2", "not valid JSON"),
+    ):
+        bad = tmp_path / "bad.txt"
+        bad.write_text(text)
+        with pytest.raises(AtlasError, match=message.replace("(", r"\(").replace("[", r"\[")):
+            read_moves_file(str(bad))
+
+
+def _error(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str]:
+    try:
+        code = main(list(argv))
+    except SystemExit as exc:  # argparse's usage errors
+        code = int(exc.code or 0)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: "), err
+    return code, err[0]
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--moves", "0"], "--moves: must be 1.."),
+        (["--moves", "-3"], "--moves: must be 1.."),
+        (["--moves-file", "/nonexistent/moves.csv"], "--moves-file: cannot read /nonexistent/moves.csv"),
+        (["--goals-from", "0,0", "--goal-step", "0.7"], "not a multiple"),
+        (["--goals-from", "200,0"], "--goals-from: θ1 = 200° is outside the grid"),
+        ([], "which moves?"),
+        (["--moves", "3", "--batch", "0"], "--batch: must be at least 1"),
+        (["--moves", "3", "--workers", "0"], "--workers: must be 1..1024"),
+        (["--moves", "3", "--acceleration-limit", "0.1"], "--acceleration-limit"),
+    ],
+)
+def test_bad_input_is_one_error_line(
+    argv: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, line = _error(capsys, "atlas", *argv, "--out", str(tmp_path / "a"))
+    assert code == 1 and message in line
+    assert not (tmp_path / "a").exists()  # refused before anything was written
+
+
+def test_bad_options_and_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert _error(capsys, "atlas", "--moves", "three", "--out", str(tmp_path))[0] == 2  # argparse's
+    assert _error(capsys, "atlas", "--moves", "3", "--deadline", "soon", "--out", str(tmp_path))[0] == 2
+    code, line = _error(capsys, "atlas", "--moves", "3")
+    assert code == 1 and "--out DIR is needed" in line
+    moves = tmp_path / "m.csv"
+    moves.write_text("start_theta1,start_theta2,goal_theta1,goal_theta2\n0,0,90,0\n0,0,0,0\n")
+    code, line = _error(capsys, "atlas", "--moves-file", str(moves), "--out", str(tmp_path / "x"))
+    assert code == 1 and "--moves-file: move 1: the start and the goal are the same pose" in line
+    moves.write_text("start_theta1,start_theta2,goal_theta1,goal_theta2\n0,0,90.5,0\n")
+    code, line = _error(capsys, "atlas", "--moves-file", str(moves), "--out", str(tmp_path / "x"))
+    assert code == 1 and "move 0 goal: θ1 = 90.5° is not on the 1° grid" in line
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "other.txt").write_text("x")
+    code, line = _error(capsys, "atlas", "--moves", "2", "--out", str(tmp_path / "full"))
+    assert code == 1 and "is not empty and holds no atlas" in line
+    code, line = _error(capsys, "atlas", "report", str(tmp_path / "full"))
+    assert code == 1 and "is not an atlas" in line
+
+
+def test_resume_with_other_settings_is_refused(
+    reference: tuple[Path, list[dict[str, Any]]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "copy"
+    shutil.copytree(reference[0], out)
+    base = [a for a in ATLAS if a != "--batch" and a != "1"]
+    for change, named in (
+        (["--seed", "8"], "other moves"),
+        (["--acceleration-limit", "25"], "acceleration_limit 20.0 → 25.0"),
+        (["--method", "exact"], "methods"),
+        (["--deadline", "linear"], "deadline 'slowest' → 'linear'"),
+    ):
+        argv = [*base, *change] if change[0] != "--seed" else [*base[:4], "8", *base[5:]]
+        code, line = _error(capsys, *argv, "--out", str(out), "--resume")
+        assert code == 1 and "--resume:" in line and named in line, line
+    code, line = _error(capsys, *ATLAS, "--out", str(out))
+    assert code == 1 and "already holds an atlas; --resume continues it" in line
+    # the same settings: nothing left to run, and the table is untouched
+    assert main([*ATLAS, "--out", str(out), "--resume", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["ran_moves"] == 0
+    assert rows(out) == reference[1]
