@@ -54,6 +54,7 @@ __all__ = [
     "move_rows",
     "run_atlas",
     "run_batch",
+    "warm",
 ]
 
 log = logging.getLogger(__name__)
@@ -173,6 +174,11 @@ def rig_of(job: Job) -> Rig:
             robot, grid, power_map(robot, grid), VirtualController(robot, job.settings.transport)
         )
     return _CACHE[key]
+
+
+def warm(job: Job) -> None:
+    """Build ``job``'s rig in this process (:func:`rig_of`), returning nothing to send back."""
+    rig_of(job)
 
 
 def run_batch(job: Job, moves: list[Move]) -> list[dict[str, Any]]:
@@ -386,6 +392,7 @@ def run_atlas(
                 client = Client(scheduler, timeout=30)  # type: ignore[no-untyped-call]
             except (OSError, TimeoutError, ValueError) as exc:
                 raise AtlasError(f"--scheduler: cannot reach {scheduler}: {exc}") from None
+        client.run(warm, job)  # every worker builds its rig now, not inside its first task
         if started is not None:
             where = str(client.scheduler_info().get("address", scheduler))
             if dashboard and cluster is not None:
