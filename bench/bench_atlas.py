@@ -10,7 +10,11 @@ engine's runs are :func:`host.atlas.engine.run_atlas` itself, storing every batc
 store as ``armhost atlas`` does; the pool's only collects the rows. Both are timed from the moment
 every worker has built its rig (the cluster's and the pool's start-up are reported apart), and both
 must produce the same rows. Also measured: the engine's cost per task with no work in it (scheduling
-and the round trip, and the store's write of one batch), as a share of one batch's work.
+and the round trip, and the store's write of one batch), as a share of one batch's work; and the
+bare pool with one worker too, so that the engine's scaling stands beside the machine's own for the
+same work. Batches of one move by default: 24 moves in tasks of ``armhost atlas``'s 4 are six tasks,
+too few for two workers to finish together (the per-task cost is measured apart, and is what the
+batch size of an atlas is chosen by).
 """
 
 from __future__ import annotations
@@ -141,7 +145,7 @@ def task_overhead(job: Job, batch: list[Any], tasks: int) -> dict[str, float]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--moves", type=int, default=24, help="moves per run (default: 24)")
-    parser.add_argument("--batch", type=int, default=2, help="moves per task (default: 2)")
+    parser.add_argument("--batch", type=int, default=1, help="moves per task (default: 1)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     robot = load_robot()
@@ -151,11 +155,13 @@ def main() -> int:
     one = engine(job, work, 1)
     two = engine(job, work, 2)
     bare = pool(job, work, 2)
-    same = one["rows"] == two["rows"] == bare["rows"]
+    bare_one = pool(job, work, 1)  # the machine's own scaling for this work, the anchor of ours
+    same = one["rows"] == two["rows"] == bare["rows"] == bare_one["rows"]
     per_task = task_overhead(job, moves[:DEFAULT_BATCH], 50)
     batch_s = DEFAULT_BATCH / (one["moves_per_s"])  # one worker's time for a default batch
     overhead_share = (per_task["round_trip_ms"] + per_task["store_write_ms"]) / 1e3 / batch_s
     scaling = two["moves_per_s"] / one["moves_per_s"]
+    pool_scaling = bare["moves_per_s"] / bare_one["moves_per_s"]
     engine_overhead = two["work_s"] / bare["work_s"] - 1.0
     per_worker = two["moves_per_s"] / 2  # moves per second per worker (one core each)
     core_hours = ATLAS_MOVES / per_worker / 3600
@@ -169,6 +175,8 @@ def main() -> int:
         "engine_1_worker": {k: v for k, v in one.items() if k != "rows"},
         "engine_2_workers": {k: v for k, v in two.items() if k != "rows"},
         "pool_2_workers": {k: v for k, v in bare.items() if k != "rows"},
+        "pool_1_worker": {k: v for k, v in bare_one.items() if k != "rows"},
+        "pool_scaling_1_to_2": pool_scaling,
         "same_rows": same,
         "scaling_1_to_2": scaling,
         "engine_over_pool": engine_overhead,
@@ -183,19 +191,28 @@ def main() -> int:
         print(json.dumps(doc))
         return 0 if same else 1
     print(f"{doc['machine']}; {args.moves} moves × {len(DEFAULT_METHODS)} methods in batches of {args.batch}")
-    for name, r in (("engine, 1 worker", one), ("engine, 2 workers", two), ("process pool, 2 workers", bare)):
+    runs = (
+        ("engine, 1 worker", one),
+        ("engine, 2 workers", two),
+        ("process pool, 1 worker", bare_one),
+        ("process pool, 2 workers", bare),
+    )
+    for name, r in runs:
         print(
             f"  {name:<26}{r['moves_per_s']:6.2f} moves/s  ({r['work_s']:.1f} s of work; "
             f"start-up {r['startup_s']:.1f} s)"
         )
-    print(f"scaling 1 → 2 workers: {scaling:.2f}× (target ≥ 1.8×)")
+    print(
+        f"scaling 1 → 2 workers: {scaling:.2f}× (target ≥ 1.8×); "
+        f"the bare pool's on the same batches: {pool_scaling:.2f}×"
+    )
     print(f"engine against a bare process pool, 2 workers: {100 * engine_overhead:+.1f}% (target ≤ 10%)")
     print(
         f"per task: {per_task['round_trip_ms']:.1f} ms round trip + "
         f"{per_task['store_write_ms']:.1f} ms to store a "
         f"batch = {100 * overhead_share:.2f}% of a {DEFAULT_BATCH}-move batch ({batch_s:.1f} s) (target < 5%)"
     )
-    print(f"rows identical in all three runs: {same}")
+    print(f"rows identical in all four runs: {same}")
     print(
         f"a {ATLAS_MOVES:,}-move atlas: {core_hours:.0f} core-hours at {per_worker:.2f} moves/s per worker; "
         + ", ".join(f"{h:.1f} h on {n} workers" for n, h in estimates.items())

@@ -348,17 +348,36 @@ def batches(moves: list[Move], size: int) -> list[list[Move]]:
 Progress = Callable[[int, int], None]  # (moves done, moves to do)
 
 
+# The local cluster's settings, measured with bench/bench_atlas.py on 2 cores (a worker per core):
+# the moves run Python under the GIL beside each worker's event loop, and every wake-up of that loop
+# takes the GIL from the move.
+LOCAL_CLUSTER_CONFIG: dict[str, object] = {
+    # one task at a time per worker thread (the default 1.1 lets a one-thread worker queue a second,
+    # so that at the end of a run a batch waits behind another while a worker is idle)
+    "distributed.scheduler.worker-saturation": 1.0,
+    # the loop's blocked-loop check (50 times a second by default) and the system and memory
+    # monitors: a few times a second is enough for tasks that take seconds
+    "distributed.admin.tick.interval": "500ms",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+# (and the statistical profiler, which samples every thread's stack every 10 ms, only with the
+# dashboard: nothing else reads the profile)
+
+
 def _cluster(workers: int, dashboard: bool) -> Any:
+    import dask
     from distributed import LocalCluster
 
-    return LocalCluster(  # type: ignore[no-untyped-call]
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address="127.0.0.1:8787" if dashboard else None,
-        silence_logs=logging.ERROR,
-    )
+    with dask.config.set(LOCAL_CLUSTER_CONFIG | {"distributed.worker.profile.enabled": dashboard}):
+        return LocalCluster(  # type: ignore[no-untyped-call]
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:8787" if dashboard else None,
+            silence_logs=logging.ERROR,
+        )
 
 
 def run_atlas(
