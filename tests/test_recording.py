@@ -128,6 +128,10 @@ def test_a_path_on_the_same_controller_keeps_the_real_gap(comparison: Comparison
         setattr(second, name, getattr(second, name) + later)
     for name in ("start_tick", "end_tick", "window_end_tick"):
         setattr(second, name, getattr(second, name) + later)
+    second.device_events = [  # the controller's own log, at the same controller's later ticks
+        re.sub(r"^tick (\d+)", lambda m: f"tick {int(m.group(1)) + later}", line)
+        for line in second.device_events
+    ]
     shifted = copy.copy(comparison)
     shifted.samples = [comparison.samples[0], second]
     path = tmp_path / "one-controller.rrd"
@@ -136,7 +140,8 @@ def test_a_path_on_the_same_controller_keeps_the_real_gap(comparison: Comparison
     first = comparison.samples[0]
 
     def earliest(s: PathSamples) -> int:
-        return min(int(s.telemetry_tick[0]), int(s.reading_tick[0]), s.start_tick)
+        logged = [int(re.match(r"tick (\d+)", line).group(1)) for line in s.device_events]  # type: ignore[union-attr]
+        return min(int(s.telemetry_tick[0]), int(s.reading_tick[0]), s.start_tick, *logged)
 
     gap_ticks = earliest(second) - earliest(first)
     assert spans[second.method][0] - spans[first.method][0] == round(gap_ticks * 1e9 / first.rate_hz)
