@@ -124,6 +124,7 @@ _ARRAYS: dict[str, type[np.generic]] = {
     "reading_power": np.float64,
     "reading_energy": np.float64,
     "saturated": np.uint8,
+    "reading_flags": np.uint8,
 }
 # Text log levels, as the viewer colours them.
 INFO, WARN, ERROR = (

@@ -88,6 +88,8 @@ def paths_table(report: Report) -> list[str]:
             late += f"  NOT FOLLOWED (bound {np.degrees(s.tracking_bound_rad):.2f}°)"
         if s.saturated_s > 0:
             late += f"  saturated {s.saturated_s:.2f} s"
+        if s.over_range_s > 0:
+            late += f"  analyzer over range {s.over_range_s:.2f} s"
         guess = "—" if p is None else f"{p:.4f} J"
         lines.append(
             f"{s.method:<11}{moves:>6}{s.duration_s:>9.3f}s{s.energy_j:>13.4f} J{guess:>11}"
@@ -96,9 +98,11 @@ def paths_table(report: Report) -> list[str]:
     saving = report.saving_pct()
     first = report.summaries[0].method if report.summaries else None
     if saving is not None:
+        clipped = [s.method for s in report.summaries if s.over_range_s > 0 and s.method not in report.late]
+        caveat = f" (under-read: the analyzer was over range on {', '.join(clipped)})" if clipped else ""
         lines.append(
             f"saving of {first} against {BASELINE}: {saving:.1f}% of the supply energy, "
-            f"{report.saving_pct(copper=True):.1f}% of the copper loss"
+            f"{report.saving_pct(copper=True):.1f}% of the copper loss{caveat}"
         )
     compared = [s for s in report.summaries if s.method not in report.late]
     if compared:

@@ -19,7 +19,7 @@ from host.errors import StreamError
 from host.trajectory import Trajectory
 from host.window import HOLD_S
 from protocol.errors import ProtocolError
-from protocol.messages import AnalyzerReading, JointInfo, Message, Telemetry
+from protocol.messages import AnalyzerFlags, AnalyzerReading, JointInfo, Message, Telemetry
 from protocol.session import HostClient
 
 __all__ = [
@@ -55,6 +55,7 @@ class PathSamples:
     reading_tick: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     reading_power: np.ndarray = field(default_factory=lambda: np.zeros(0))
     reading_energy: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    reading_flags: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.uint8))  # AnalyzerFlags
     submitted: int = 0
     applied: int = 0
     retransmissions: int = 0
@@ -104,6 +105,7 @@ class PathSummary:
     applied: int
     tracking_bound_rad: float = math.nan  # NaN: the device announced no loop to derive it from
     saturated_s: float = 0.0  # time with some joint at its current or duty limit, while the plan ran
+    over_range_s: float = 0.0  # time of the window in analyzer intervals over range (energy under-read)
 
     @property
     def tracking_ok(self) -> bool | None:
@@ -123,6 +125,7 @@ class PathSummary:
             "tracking_bound_rad": None if math.isnan(self.tracking_bound_rad) else self.tracking_bound_rad,
             "tracking_ok": self.tracking_ok,
             "saturated_s": self.saturated_s,
+            "analyzer_over_range_s": self.over_range_s,
             "setpoints": self.setpoints,
             "applied": self.applied,
         }
@@ -149,6 +152,11 @@ def summarize(s: PathSamples) -> PathSummary:
     planned = np.stack([np.interp(t, s.planned_t, s.planned_q[:, j]) for j in range(3)], axis=1)
     error = float(np.max(np.abs(s.position[moving] - planned))) if len(t) else 0.0
     saturated = s.saturated[moving] if len(s.saturated) == len(s.telemetry_tick) else np.zeros(0)
+    # the analyzer's own -OL-: an interval whose input exceeded the range was clipped, under-read
+    over = 0.0
+    if len(s.reading_flags) == len(s.reading_tick):
+        flagged = (s.reading_flags[first + 1 : last + 1] & int(AnalyzerFlags.OVER_RANGE)) != 0
+        over = float(np.sum(np.diff(s.reading_tick[first : last + 1])[flagged])) / s.rate_hz
     return PathSummary(
         s.method,
         energy,
@@ -160,6 +168,7 @@ def summarize(s: PathSamples) -> PathSummary:
         s.applied,
         s.tracking_bound_rad,
         float(np.count_nonzero(saturated) * period),
+        over,
     )
 
 
@@ -277,6 +286,7 @@ def stream(
         reading_tick=np.array([m.tick for m in readings], dtype=np.int64),
         reading_power=np.array([m.power for m in readings], dtype=np.float64),
         reading_energy=np.array([m.energy for m in readings], dtype=np.float64),
+        reading_flags=np.array([int(m.flags) for m in readings], dtype=np.uint8),
         submitted=submitted,
         applied=applied,
         retransmissions=client.retransmissions,

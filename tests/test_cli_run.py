@@ -485,3 +485,46 @@ def test_a_host_that_starts_from_the_reported_pose(robot: Robot) -> None:
     finally:
         link.close()
         device.close()
+
+
+def test_an_analyzer_over_range_is_reported_not_hidden(
+    robot: Robot, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An analyzer left in a low range by a long hold (as an external controller's is) clips the
+    first interval of a motion that starts hard — the WT3000's -OL-: the energy it integrates is
+    under-read. The host reports the time over range, per path and on the saving, instead of
+    passing the low figure on as a saving."""
+    from firmware_sim.analyzer import AnalyzerConfig
+    from host.energy import window_energy
+    from host.optimal import optimal_motion
+
+    grid = Grid.for_robot(robot, "1")
+    start, goal = grid.index_of((0, 0), "start"), grid.index_of((90, 0), "goal")
+    motion = optimal_motion(robot, grid, power_map(robot, grid), start, goal, acceleration_limit=20.0)
+    results = []
+    for low in (False, True):
+        device, link = CanTransport.open(channel=f"range-{low}"), CanTransport.open(channel=f"range-{low}")
+        analyzer = AnalyzerConfig(current_range=0.05) if low else AnalyzerConfig()
+        try:
+            rig = Rig(robot, device, RigConfig(telemetry_ticks=5, analyzer=analyzer))
+            rig.log_digest = False
+            client = HostClient(
+                link, clock=lambda rig=rig: rig.tick / 1000, idle=rig.step, reply_timeout=0.05
+            )
+            client.connect()
+            client.enable()
+            samples = stream(
+                client, motion.trajectory, method="optimal", resistance_ohm=robot.actuator.resistance_ohm,
+                window_s=motion.window_s,
+            )  # fmt: skip
+        finally:
+            link.close()
+            device.close()
+        results.append(summarize(samples))
+    ranged, clipped = results
+    predicted = window_energy(robot, motion.trajectory, motion.window_s).supply_j
+    assert ranged.over_range_s == 0 and ranged.energy_j == pytest.approx(predicted, rel=0.005)
+    assert clipped.over_range_s == pytest.approx(0.05)  # one update interval, then it ranged up
+    assert clipped.energy_j < 0.995 * predicted  # what the clipping hides
+    assert clipped.to_json()["analyzer_over_range_s"] == pytest.approx(0.05)
+    assert clipped.copper_loss_j == pytest.approx(ranged.copper_loss_j, rel=0.01)  # the same motion

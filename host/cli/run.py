@@ -175,6 +175,13 @@ def run(args: argparse.Namespace) -> int:
                 s.method,
                 s.saturated_s,
             )
+        if s.over_range_s > 0:
+            log.warning(
+                "%s: the power analyzer was over range for %.2f s of its window (its input clipped "
+                "until it ranged up, as the WT3000's -OL-): the measured energy is under-read",
+                s.method,
+                s.over_range_s,
+            )
     for sentence in lost:
         log.error("%s: no saving is reported", sentence)
     return NOT_FOLLOWED if lost else 0
