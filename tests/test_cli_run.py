@@ -487,13 +487,12 @@ def test_a_host_that_starts_from_the_reported_pose(robot: Robot) -> None:
         device.close()
 
 
-def test_an_analyzer_over_range_is_reported_not_hidden(
-    robot: Robot, capsys: pytest.CaptureFixture[str]
-) -> None:
-    """An analyzer left in a low range by a long hold (as an external controller's is) clips the
-    first interval of a motion that starts hard — the WT3000's -OL-: the energy it integrates is
-    under-read. The host reports the time over range, per path and on the saving, instead of
-    passing the low figure on as a saving."""
+def test_an_analyzer_over_range_is_reported_not_hidden(robot: Robot) -> None:
+    """The analyzer measures peaks up to 3.3 × its range (crest factor 3), so that auto-ranging
+    after a long hold in a low range (as an external controller's analyzer is) loses nothing of a
+    motion that starts hard; a range fixed too low clips the samples (its peak over-range) and the
+    energy is under-read. The host reports the time over range, per path and on the saving,
+    instead of passing the low figure on as a saving."""
     from firmware_sim.analyzer import AnalyzerConfig
     from host.energy import window_energy
     from host.optimal import optimal_motion
@@ -501,10 +500,14 @@ def test_an_analyzer_over_range_is_reported_not_hidden(
     grid = Grid.for_robot(robot, "1")
     start, goal = grid.index_of((0, 0), "start"), grid.index_of((90, 0), "goal")
     motion = optimal_motion(robot, grid, power_map(robot, grid), start, goal, acceleration_limit=20.0)
-    results = []
-    for low in (False, True):
-        device, link = CanTransport.open(channel=f"range-{low}"), CanTransport.open(channel=f"range-{low}")
-        analyzer = AnalyzerConfig(current_range=0.05) if low else AnalyzerConfig()
+    predicted = window_energy(robot, motion.trajectory, motion.window_s).supply_j
+    results = {}
+    for name, analyzer in (
+        ("default", AnalyzerConfig()),
+        ("held low", AnalyzerConfig(current_range=0.05)),  # the range a hold at (0°, 0°) settles in
+        ("fixed too low", AnalyzerConfig(current_range=0.02, auto_range=False)),
+    ):
+        device, link = CanTransport.open(channel=f"range-{name}"), CanTransport.open(channel=f"range-{name}")
         try:
             rig = Rig(robot, device, RigConfig(telemetry_ticks=5, analyzer=analyzer))
             rig.log_digest = False
@@ -520,11 +523,11 @@ def test_an_analyzer_over_range_is_reported_not_hidden(
         finally:
             link.close()
             device.close()
-        results.append(summarize(samples))
-    ranged, clipped = results
-    predicted = window_energy(robot, motion.trajectory, motion.window_s).supply_j
-    assert ranged.over_range_s == 0 and ranged.energy_j == pytest.approx(predicted, rel=0.005)
-    assert clipped.over_range_s == pytest.approx(0.05)  # one update interval, then it ranged up
-    assert clipped.energy_j < 0.995 * predicted  # what the clipping hides
-    assert clipped.to_json()["analyzer_over_range_s"] == pytest.approx(0.05)
-    assert clipped.copper_loss_j == pytest.approx(ranged.copper_loss_j, rel=0.01)  # the same motion
+        results[name] = summarize(samples)
+    for name in ("default", "held low"):
+        assert results[name].over_range_s == 0, name
+        assert results[name].energy_j == pytest.approx(predicted, rel=0.005), name
+    clipped = results["fixed too low"]
+    assert clipped.over_range_s >= 0.05 and clipped.to_json()["analyzer_over_range_s"] == clipped.over_range_s
+    assert clipped.energy_j < 0.99 * predicted  # what the clipping hides
+    assert clipped.copper_loss_j == pytest.approx(results["default"].copper_loss_j, rel=0.01)  # same motion

@@ -193,6 +193,25 @@ def test_analyzer_within_its_accuracy(robot: Robot) -> None:
     assert readings[-1].energy_pos_j >= readings[-1].energy_j and readings[-1].energy_neg_j <= 0
 
 
+@pytest.mark.parametrize(("times_range", "clipped"), [(3.2, False), (3.4, True)])
+def test_analyzer_measures_peaks_to_its_crest_factor(times_range: float, clipped: bool) -> None:
+    """The WT3000 at crest factor 3 measures an input up to 3.3 × its range (IM 760301-01E §4):
+    within it the reading is exact to the stated accuracy, beyond it the samples clip and the
+    interval is flagged over range."""
+    from firmware_sim.analyzer import AnalyzerConfig, PowerAnalyzer
+
+    meter = PowerAnalyzer(
+        AnalyzerConfig(sample_rate_hz=1000, update_interval_s=0.01, current_range=0.05, auto_range=False)
+    )
+    amps = 0.05 * times_range
+    (reading,) = [r for r in (meter.sample(5.0, amps) for _ in range(10)) if r is not None]
+    assert reading.over_range is clipped
+    if clipped:
+        assert reading.power_w == pytest.approx(5.0 * 0.05 * 3.3, rel=1e-3)  # the span, not the input
+    else:
+        assert reading.power_w == pytest.approx(5.0 * amps, abs=meter.accuracy(5.0 * amps) + 1e-4)
+
+
 def test_analyzer_ranges_and_over_range() -> None:
     from firmware_sim.analyzer import AnalyzerConfig, PowerAnalyzer
 
