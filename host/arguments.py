@@ -21,6 +21,7 @@ from protocol.robot import Robot
 
 __all__ = [
     "degrees_text",
+    "duration_text",
     "grid_for",
     "join_negative_values",
     "point_deg",
@@ -181,3 +182,12 @@ def grid_for(robot: Robot, step: str | None, robot_file: str | None) -> Grid:
 def degrees_text(value: float) -> str:
     """An angle for people: the shortest decimal that is the value (89.99999999999999 → 90°)."""
     return f"{float(Fraction(value).limit_denominator(10**6)):g}°"
+
+
+def duration_text(seconds: float) -> str:
+    """A duration for a progress line or an estimate: seconds, minutes or hours, whole or nearly."""
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"

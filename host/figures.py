@@ -9,6 +9,8 @@ install it.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +21,7 @@ from host.experiment import Comparison, Motion
 from host.sweep import SweepResult
 from protocol.robot import Robot
 
-__all__ = ["FIGURES", "pyplot", "save_figures"]
+__all__ = ["FIGURES", "pyplot", "save_figures", "write_figures"]
 
 FIGURES = ("map_paths.png", "cartesian_paths.png", "power_traces.png", "pose_sweep.png", "optimal_timing.png")
 MARGIN = 0.1  # the axes span the data and this fraction of it on either side
@@ -67,16 +69,26 @@ def save_figures(
     """Write :data:`FIGURES` into ``directory`` (created if needed); returns the paths written.
     Raises :class:`HostError` if matplotlib is missing or a file cannot be written."""
     plt = pyplot()
+    makers = (_map, _cartesian, _power, _sweep, _timing)
+    return write_figures(
+        plt,
+        directory,
+        [
+            (name, partial(make, plt, robot, comparisons, sweep))
+            for name, make in zip(FIGURES, makers, strict=True)
+        ],
+    )
+
+
+def write_figures(plt: Any, directory: Path, figures: Iterable[tuple[str, Callable[[], Any]]]) -> list[str]:
+    """Draw each ``(file name, draw)`` of ``figures`` and save it into ``directory`` (created if
+    needed), laid out tightly unless it has a layout of its own; returns the paths written. Raises
+    :class:`HostError` if a file cannot be written."""
     try:
         directory.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise HostError(f"--figures: cannot create {directory}: {exc.strerror or exc}") from exc
-    makers = (_map, _cartesian, _power, _sweep, _timing)
-    written = []
-    for name, make in zip(FIGURES, makers, strict=True):
-        fig = make(plt, robot, comparisons, sweep)
-        written.append(_save(plt, fig, directory / name))
-    return written
+    return [_save(plt, draw(), directory / name) for name, draw in figures]
 
 
 def _map(plt: Any, robot: Robot, comparisons: list[Comparison], sweep: SweepResult) -> Any:
@@ -227,7 +239,8 @@ def _timing(plt: Any, robot: Robot, comparisons: list[Comparison], sweep: SweepR
 
 
 def _save(plt: Any, fig: Any, path: Path) -> str:
-    fig.tight_layout()
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
     try:
         fig.savefig(path)
     except OSError as exc:

@@ -10,14 +10,14 @@
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from host.errors import HostError
 from host.experiment import BASELINE
-from host.figures import STYLE, pyplot
+from host.figures import STYLE, pyplot, write_figures
 from host.optimal import OPTIMAL
 
 __all__ = ["FIGURES", "save_figures"]
@@ -136,19 +136,9 @@ def save_figures(directory: Path, rows: list[dict[str, Any]], manifest: dict[str
     """Write :data:`FIGURES` into ``directory`` (created if needed); returns the paths written.
     Raises :class:`HostError` if matplotlib is missing or a file cannot be written."""
     plt = pyplot()
-    try:
-        directory.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise HostError(f"--figures: cannot create {directory}: {exc.strerror or exc}") from exc
-    written = []
-    for name, make in zip(FIGURES, (_map, _length, _paper), strict=True):
-        fig = make(plt, rows, manifest)
-        path = directory / name
-        try:
-            fig.savefig(path)
-        except OSError as exc:
-            raise HostError(f"--figures: cannot write {path}: {exc.strerror or exc}") from exc
-        finally:
-            plt.close(fig)
-        written.append(str(path))
-    return written
+    makers = (_map, _length, _paper)
+    return write_figures(
+        plt,
+        directory,
+        [(name, partial(make, plt, rows, manifest)) for name, make in zip(FIGURES, makers, strict=True)],
+    )

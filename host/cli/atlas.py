@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from host.arguments import point_deg, step_deg, writable_path
+from host.arguments import duration_text, point_deg, step_deg, writable_path
 from host.errors import CliError
 from host.optimal import MOTION_METHODS
 from host.trajectory import MAX_RAMP_S
@@ -237,7 +237,7 @@ def run(args: argparse.Namespace) -> int:
     def progress(done: int, total: int) -> None:
         left = eta(done, total, time.perf_counter() - began)
         bar = "#" * round(30 * done / total) if total else ""
-        when = "" if left == float("inf") else f" {_duration(left)} left"
+        when = "" if left == float("inf") else f" {duration_text(left)} left"
         print(f"\ratlas [{bar:<30}] {done}/{total} moves{when}   ", end="", file=sys.stderr, flush=True)
 
     def started(where: str) -> None:
@@ -302,11 +302,3 @@ def report_command(args: argparse.Namespace) -> int:
         if not args.json:
             print("figures: " + ", ".join(written))
     return 0
-
-
-def _duration(seconds: float) -> str:
-    if seconds < 90:
-        return f"{seconds:.0f} s"
-    if seconds < 5400:
-        return f"{seconds / 60:.0f} min"
-    return f"{seconds / 3600:.1f} h"

@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from host.arguments import writable_path
+from host.arguments import duration_text, writable_path
 from host.errors import CliError, GridError
 from host.grid import Grid
 from host.trajectory import MAX_RAMP_S
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
             "the pose sweep at %g° holds %s poses: about %s (Ctrl-C stops it)",
             args.sweep_step,
             f"{poses:,}",
-            _duration(estimate),
+            duration_text(estimate),
         )
     if args.figures:  # before the experiments: a bad directory must not cost them
         from host.figures import pyplot
@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         eta = elapsed / fraction * (1 - fraction) if fraction > 0 else 0.0
         bar = "#" * round(fraction * 30)
         print(
-            f"\rpose sweep [{bar:<30}] {fraction:4.0%} {_duration(eta)} left ",
+            f"\rpose sweep [{bar:<30}] {fraction:4.0%} {duration_text(eta)} left ",
             end="",
             file=sys.stderr,
             flush=True,
@@ -114,11 +114,3 @@ def run(args: argparse.Namespace) -> int:
         if not args.json:
             print("figures: " + ", ".join(written))
     return 0
-
-
-def _duration(seconds: float) -> str:
-    if seconds < 90:
-        return f"{seconds:.0f} s"
-    if seconds < 5400:
-        return f"{seconds / 60:.0f} min"
-    return f"{seconds / 3600:.1f} h"
