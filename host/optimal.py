@@ -44,6 +44,7 @@ OPTIMAL = "optimal"  # the method name of this module's motion
 MOTION_METHODS = (OPTIMAL, *GRID_METHODS)  # what a comparison or a plan may ask for; the default first
 SCREEN_STATIONS = 24  # speed-profile intervals when ranking candidates (energies within ~0.1%)
 FINAL_STATIONS = 60
+AS_PLANNED = "as planned"  # in ``chosen``: the candidate timed as its planner times it
 PLANNED_SPREAD = 0.03  # candidates costing more than this above the cheapest, as planned, are not timed
 ROUNDING = 0.75  # candidates are rounded by from_path for this fraction of the acceleration limit
 ROUNDINGS = (1.0, 0.55)  # the refinement's other roundings
@@ -104,6 +105,18 @@ class OptimalMotion:
     candidates: tuple[Candidate, ...]
     timings_ms: dict[str, float] = field(default_factory=dict)
     newton_steps: int = 0
+
+    @property
+    def chosen_text(self) -> str:
+        """:attr:`chosen` in words: the candidate path (and those that found the same), how it was
+        shaped, and how it is timed."""
+        names, _, shaped = self.chosen.partition(", ")
+        first, *same = names.split(" = ")
+        finds = "finds" if len(same) == 1 else "find"
+        text = f"the {first} path" + (f" ({', '.join(same)} {finds} the same)" if same else "")
+        if shaped == AS_PLANNED:
+            return f"{text}, timed as planned (no timing of a candidate spends less)"
+        return text + (f", {shaped}" if shaped else "") + ", timed for the least supply energy"
 
     @property
     def saving_pct(self) -> float:
@@ -306,11 +319,12 @@ def optimal_motion(
         return result
 
     t0 = clock()
-    planned = {
-        id(t): window_energy(robot, t.project, window).supply_j
+    arriving = [  # each candidate as planned that arrives by the deadline, with its energies
+        (t, window_energy(robot, t.project, window))
         for t in traces
         if t.project is not None and t.project.duration_s <= deadline + 1e-9
-    }
+    ]
+    planned = {id(t): e.supply_j for t, e in arriving}
     infeasible: MotionInfeasibleError | None = None
     tried: set[int] = set()  # candidates whose timing was attempted
 
@@ -392,11 +406,10 @@ def optimal_motion(
         if result.energy.supply_j > floor:
             chosen, result = linear.name, linear.timed
     trajectory, energy = result.trajectory, result.energy
-    for t in traces:  # and a candidate as the paper times it, where that arrives and spends less
-        if id(t) in planned and planned[id(t)] < energy.supply_j:
-            assert t.project is not None
-            trajectory, energy = t.project, window_energy(robot, t.project, window)
-            chosen = f"{t.name}, as planned"
+    if arriving:  # a candidate as planned is itself a motion: it stands where no timing spends less
+        t, as_planned = min(arriving, key=lambda pair: pair[1].supply_j)
+        if t.project is not None and as_planned.supply_j < energy.supply_j:
+            trajectory, energy, chosen = t.project, as_planned, f"{t.name}, {AS_PLANNED}"
     timings["timing"] = (clock() - t0) * 1e3
     baseline = window_energy(robot, linear.project, window).supply_j
     candidates = tuple(_summary(robot, t, window, deadline) for t in traces)

@@ -166,16 +166,6 @@ def _optimal(args: argparse.Namespace, robot: Robot, grid: Grid, costs: np.ndarr
     return 0
 
 
-def _candidate(chosen: str) -> str:
-    """``"equal-time = equal-time reversed, rounded for 11 rad/s²"`` (candidates that found the same
-    path, then how it was shaped) in words."""
-    names, comma, shaped = chosen.partition(", ")
-    first, *same = names.split(" = ")
-    finds = "finds" if len(same) == 1 else "find"
-    text = f"the {first} path" + (f" ({', '.join(same)} {finds} the same)" if same else "")
-    return text + (f", {shaped}" if comma else "")
-
-
 def _optimal_summary(found: OptimalMotion, robot: Robot, acceleration_limit: float, wall_s: float) -> str:
     q = np.degrees(found.trajectory.q)
     (s1, s2), (g1, g2) = q[0], q[-1]
@@ -185,7 +175,7 @@ def _optimal_summary(found: OptimalMotion, robot: Robot, acceleration_limit: flo
             f"optimal motion ({degrees_text(s1)}, {degrees_text(s2)}) → ({degrees_text(g1)}, "
             f"{degrees_text(g2)}) for {robot.name}, velocity ≤ {robot.limits.velocity_rad_s:g} rad/s, "
             f"acceleration ≤ {acceleration_limit:g} rad/s²",
-            f"  path             {_candidate(found.chosen)}, timed for the least supply energy",
+            f"  path             {found.chosen_text}",
             f"  duration         {found.trajectory.duration_s:.3f} s, arriving by the "
             f"{found.deadline_s:.2f} s deadline",
             f"  supply energy    {found.energy.supply_j:.4f} J predicted over the {found.window_s:.2f} s "
