@@ -18,7 +18,7 @@ from host.grid import Grid
 from host.optimal import OptimalMotion, optimal_motion, time_optimally
 from host.planning import plan
 from host.powermap import power_map
-from host.trajectory import from_path
+from host.trajectory import Trajectory, from_path
 from host.window import window_for
 from protocol.robot import Robot
 
@@ -33,6 +33,17 @@ def motion(
 ) -> OptimalMotion:
     start_i, goal_i = grid.index_of(start, "start"), grid.index_of(goal, "goal")
     return optimal_motion(robot, grid, costs, start_i, goal_i, acceleration_limit=20.0, **kw)
+
+
+def straight_line(
+    robot: Robot, grid: Grid, costs: np.ndarray, start: tuple[int, int], goal: tuple[int, int]
+) -> Trajectory:
+    """The baseline: the straight path as the paper times it (every move at the velocity limit,
+    FIR-smoothed), whose duration is the default deadline."""
+    start_i, goal_i = grid.index_of(start, "start"), grid.index_of(goal, "goal")
+    found = plan(costs, grid, start_i, goal_i, "linear", velocity_limit_rad_s=robot.limits.velocity_rad_s)
+    vmax = robot.limits.velocity_rad_s
+    return from_path(np.radians(found.path_deg), velocity_limit=vmax, acceleration_limit=20.0)
 
 
 @pytest.fixture(scope="module")
@@ -110,13 +121,7 @@ def test_on_the_rig_never_above_the_optimally_timed_straight_line(
     energy (and less than the straight line as the paper times it), arriving by the deadline."""
     m = motion(robot, grid_1deg, costs, start, goal)
     assert m.trajectory.duration_s <= m.deadline_s
-    start_i, goal_i = grid_1deg.index_of(start, "start"), grid_1deg.index_of(goal, "goal")
-    straight = plan(
-        costs, grid_1deg, start_i, goal_i, "linear", velocity_limit_rad_s=robot.limits.velocity_rad_s
-    )
-    baseline = from_path(
-        np.radians(straight.path_deg), velocity_limit=robot.limits.velocity_rad_s, acceleration_limit=20.0
-    )
+    baseline = straight_line(robot, grid_1deg, costs, start, goal)
     timed = time_optimally(
         robot, baseline, acceleration_limit=20.0, deadline_s=m.deadline_s, window_s=m.window_s
     )
@@ -161,17 +166,10 @@ def test_on_the_rig_a_later_deadline_saves_more_where_the_start_is_cheaper_to_ho
     stays there longer and arrives just in time; the straight line, arriving at its own pace, holds
     the goal for the rest of the window. Measured on the rig's analyzer, the saving grows."""
     saving = []
+    baseline = straight_line(robot, grid_1deg, costs, start, goal)
     for factor in (1.0, 1.5, 2.0):
-        first = motion(robot, grid_1deg, costs, start, goal)
-        m = motion(robot, grid_1deg, costs, start, goal, deadline_s=first.deadline_s * factor)
+        m = motion(robot, grid_1deg, costs, start, goal, deadline_s=baseline.duration_s * factor)
         assert m.trajectory.duration_s <= m.deadline_s
-        start_i, goal_i = grid_1deg.index_of(start, "start"), grid_1deg.index_of(goal, "goal")
-        straight = plan(
-            costs, grid_1deg, start_i, goal_i, "linear", velocity_limit_rad_s=robot.limits.velocity_rad_s
-        )
-        baseline = from_path(
-            np.radians(straight.path_deg), velocity_limit=robot.limits.velocity_rad_s, acceleration_limit=20.0
-        )
         ours, theirs = (
             measured_energy(robot, m.trajectory, m.window_s),
             measured_energy(robot, baseline, m.window_s),
