@@ -17,9 +17,12 @@ from typing import Any
 
 from host.errors import CliError, GridError, HostError
 from host.grid import Grid, exact_decimal
+from host.trajectory import MAX_RAMP_S
 from protocol.robot import Robot
 
 __all__ = [
+    "DEFAULT_ACCELERATION_LIMIT",
+    "add_acceleration_limit",
     "degrees_text",
     "duration_text",
     "grid_for",
@@ -191,3 +194,18 @@ def duration_text(seconds: float) -> str:
     if seconds < 5400:
         return f"{seconds / 60:.0f} min"
     return f"{seconds / 3600:.1f} h"
+
+
+DEFAULT_ACCELERATION_LIMIT = 20.0  # rad/s², every subcommand's default
+
+
+def add_acceleration_limit(parser: argparse.ArgumentParser, of: str = "the trajectory") -> None:
+    """The ``--acceleration-limit`` option, the same for every subcommand that plans motions."""
+    parser.add_argument(
+        "--acceleration-limit",
+        type=float,
+        default=DEFAULT_ACCELERATION_LIMIT,
+        metavar="RAD_S2",
+        help=f"joint acceleration limit of {of}, rad/s² (default: {DEFAULT_ACCELERATION_LIMIT:g}); at least "
+        f"the velocity limit over {MAX_RAMP_S:g} s, the longest ramp up to speed allowed",
+    )

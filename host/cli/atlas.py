@@ -11,10 +11,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from host.arguments import duration_text, point_deg, step_deg, writable_path
+from host.arguments import add_acceleration_limit, duration_text, point_deg, step_deg, writable_path
 from host.errors import CliError
 from host.optimal import MOTION_METHODS
-from host.trajectory import MAX_RAMP_S
 
 __all__ = ["add_parser"]
 
@@ -79,14 +78,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "--step", type=step_deg, default=None, metavar="DEG", help="planning grid step (default: 1)"
     )
     parser.add_argument("--robot", metavar="FILE", default=None, help="robot description TOML")
-    parser.add_argument(
-        "--acceleration-limit",
-        type=float,
-        default=20.0,
-        metavar="RAD_S2",
-        help="trajectory acceleration limit, rad/s² (default: 20); at least the velocity limit over "
-        f"{MAX_RAMP_S:g} s",
-    )
+    add_acceleration_limit(parser, "the trajectories")
     parser.add_argument(
         "--deadline",
         type=_deadline,

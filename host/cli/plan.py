@@ -9,6 +9,7 @@ import time
 import numpy as np
 
 from host.arguments import (
+    add_acceleration_limit,
     degrees_text,
     grid_for,
     point_deg,
@@ -22,7 +23,7 @@ from host.grid import MAX_NODES, Grid
 from host.optimal import MOTION_METHODS, OPTIMAL, OptimalMotion, optimal_motion
 from host.planning import PlanResult, plan
 from host.powermap import power_map
-from host.trajectory import MAX_RAMP_S, check_limits
+from host.trajectory import check_limits
 from protocol.robot import Robot, load_robot
 
 __all__ = ["add_parser", "run"]
@@ -61,14 +62,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     parser.add_argument(
         "--method", choices=list(MOTION_METHODS), default=OPTIMAL, help="what to plan (default: optimal)"
     )
-    parser.add_argument(
-        "--acceleration-limit",
-        type=float,
-        default=20.0,
-        metavar="RAD_S2",
-        help="joint acceleration limit of the optimal motion, rad/s² (default: 20); at least the "
-        f"velocity limit over {MAX_RAMP_S:g} s",
-    )
+    add_acceleration_limit(parser, "the optimal motion")
     parser.add_argument(
         "--deadline",
         type=float,

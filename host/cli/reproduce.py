@@ -9,10 +9,9 @@ import sys
 import time
 from pathlib import Path
 
-from host.arguments import duration_text, writable_path
+from host.arguments import add_acceleration_limit, duration_text, writable_path
 from host.errors import CliError, GridError
 from host.grid import Grid
-from host.trajectory import MAX_RAMP_S
 from protocol.robot import load_robot
 
 __all__ = ["add_parser", "run"]
@@ -34,14 +33,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         description=(paper.__doc__ or "").split("\n\n")[0].replace("``", ""),
     )
     parser.add_argument("--robot", metavar="FILE", default=None, help="robot description TOML")
-    parser.add_argument(
-        "--acceleration-limit",
-        type=float,
-        default=20.0,
-        metavar="RAD_S2",
-        help="trajectory acceleration limit, rad/s² (default: 20); at least the velocity limit over "
-        f"{MAX_RAMP_S:g} s",
-    )
+    add_acceleration_limit(parser, "the trajectories")
     parser.add_argument(
         "--sweep-step",
         type=float,

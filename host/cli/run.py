@@ -15,13 +15,12 @@ import json
 import logging
 import sys
 
-from host.arguments import grid_for, point_deg, pose_index, step_deg, writable_path
+from host.arguments import add_acceleration_limit, grid_for, point_deg, pose_index, step_deg, writable_path
 from host.devices import Controller, LinkedController, VirtualController
 from host.errors import CliError, HostError, RecordingError
 from host.experiment import Comparison, Experiment
 from host.optimal import MOTION_METHODS, OPTIMAL
 from host.report import not_followed, paths_table, report_of, summary_json
-from host.trajectory import MAX_RAMP_S
 from protocol.robot import Robot, load_robot
 from protocol.transport.options import LinkOptions, add_link_arguments, link_options, open_link, open_log
 
@@ -65,14 +64,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     )
     parser.add_argument("--step", type=step_deg, default=None, metavar="DEG", help="grid step (default: 1)")
     parser.add_argument("--robot", metavar="FILE", default=None, help="robot description TOML")
-    parser.add_argument(
-        "--acceleration-limit",
-        type=float,
-        default=20.0,
-        metavar="RAD_S2",
-        help="joint acceleration limit of the trajectory, rad/s² (default: 20); at least the velocity limit "
-        f"over {MAX_RAMP_S:g} s, the longest ramp up to speed allowed",
-    )
+    add_acceleration_limit(parser)
     parser.add_argument(
         "--deadline",
         type=float,
