@@ -5,7 +5,8 @@ one run; from these, the cluster size and time of a 100,000-move atlas.
     python bench/bench_atlas.py [--moves N] [--batch N] [--json]
 
 Every run does the same work: the same sampled moves (seed 1, the default methods, the default
-deadline), cut into the same batches, each batch one task of :func:`host.atlas.engine.run_batch`. The
+deadline), cut into the same batches and dealt in the same order (the engine's, longest first:
+:func:`host.atlas.engine.longest_first`), each batch one task of :func:`host.atlas.engine.run_batch`. The
 engine's runs are :func:`host.atlas.engine.run_atlas` itself, storing every batch into a Parquet
 store as ``armhost atlas`` does; the pool's only collects the rows. Both are timed from the moment
 every worker has built its rig (the cluster's and the pool's start-up are reported apart), and both
@@ -38,6 +39,7 @@ from host.atlas.engine import (
     Settings,
     batches,
     code_version,
+    longest_first,
     run_atlas,
     run_batch,
     warm,
@@ -102,7 +104,9 @@ def pool(job: Job, work: list[list[Any]], workers: int) -> dict[str, Any]:
         list(ex.map(time.sleep, [0.5] * workers))  # every worker started and its rig built
         ready = time.perf_counter()
         rows: list[dict[str, Any]] = []
-        for future in concurrent.futures.as_completed([ex.submit(run_batch, job, b) for b in work]):
+        # in the engine's order: the same work, dealt the same way
+        submitted = [ex.submit(run_batch, job, b) for b in longest_first(work)]
+        for future in concurrent.futures.as_completed(submitted):
             rows.extend(future.result())
         done = time.perf_counter()
     moves = sum(len(b) for b in work)

@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 
-from host.atlas.engine import Job, Settings, run_batch
+from host.atlas.engine import Job, Settings, batches, run_atlas, run_batch
 from host.atlas.moves import Move, goal_grid, read_moves_file, sample_moves
 from host.atlas.store import MANIFEST, read_table
 from host.cli import main
@@ -210,6 +210,19 @@ def test_scheduler_and_two_workers_lose_no_move_when_one_is_killed(
     table = rows(out)
     assert sorted(r["move_id"] for r in table) == sorted(m for m in range(5) for _ in range(3))  # once each
     assert table == reference[1]
+
+
+def test_the_longest_moves_run_first() -> None:
+    """One worker takes the batches longest first (by the joints' travel), not in move order: a
+    long move dealt last would keep one worker busy while the others idle."""
+    settings = Settings(("linear",), None, 20.0, 100, "slowest", "can")
+    job = Job.of(robot_text(None), settings, "test")
+    travel = {0: ("11", "0"), 1: ("30", "0"), 2: ("10", "5"), 3: ("10", "-40"), 4: ("12", "0")}
+    moves = [Move(k, ("10", "0"), goal) for k, goal in travel.items()]
+    assert [m.span_deg for m in moves] == [1, 20, 5, 40, 2]
+    order: list[list[int]] = []
+    run_atlas(job, batches(moves, 2), lambda rs: order.append(sorted({r["move_id"] for r in rs})), workers=1)
+    assert order == [[2, 3], [0, 1], [4]]  # travel 45°, 21°, 2°
 
 
 def test_goal_grid_and_sampled_moves(robot: Robot, grid_1deg: Grid) -> None:

@@ -345,6 +345,15 @@ def batches(moves: list[Move], size: int) -> list[list[Move]]:
     return [moves[k : k + size] for k in range(0, len(moves), size)]
 
 
+def longest_first(work: list[list[Move]]) -> list[list[Move]]:
+    """The batches in the order to run them: the longest first, by the joints' travel
+    (:attr:`~host.atlas.moves.Move.span_deg`, which a move's simulated time grows with: correlation
+    0.88 over the 200-move atlas), ties in move order. Run in the order they come, a long batch
+    dealt last keeps one worker busy while the others idle (24 moves on 2 workers: 1.75x); longest
+    first, what is left at the end is the shortest (the LPT rule)."""
+    return sorted(work, key=lambda batch: -sum(m.span_deg for m in batch))
+
+
 Progress = Callable[[int, int], None]  # (moves done, moves to do)
 
 
@@ -391,10 +400,11 @@ def run_atlas(
     progress: Progress | None = None,
     started: Callable[[str], None] | None = None,
 ) -> None:
-    """Run every batch of ``work`` on the cluster and call ``store`` with each batch's rows as it
-    finishes (in the order they finish). ``scheduler``: the address of a running scheduler (else a
-    local cluster of ``workers`` processes on 127.0.0.1, its dashboard only if ``dashboard``);
-    ``started`` is told the scheduler's address and, with ``dashboard``, where the dashboard is."""
+    """Run every batch of ``work`` on the cluster, the longest first (:func:`longest_first`), and
+    call ``store`` with each batch's rows as it finishes (in the order they finish). ``scheduler``:
+    the address of a running scheduler (else a local cluster of ``workers`` processes on 127.0.0.1,
+    its dashboard only if ``dashboard``); ``started`` is told the scheduler's address and, with
+    ``dashboard``, where the dashboard is."""
     from distributed import Client, as_completed
 
     if not 1 <= workers <= 1024:
@@ -417,7 +427,11 @@ def run_atlas(
             if dashboard and cluster is not None:
                 where += f", dashboard {client.dashboard_link}"
             started(where)
-        futures = {client.submit(run_batch, job, batch, pure=False): batch for batch in work}
+        order = longest_first(work)  # the scheduler runs the higher priority first
+        futures = {
+            client.submit(run_batch, job, batch, pure=False, priority=len(order) - k): batch
+            for k, batch in enumerate(order)
+        }
         done = 0
         if progress is not None:
             progress(done, total)

@@ -70,6 +70,13 @@ class Move:
         (a, b), (c, d) = self.start_deg, self.goal_deg
         return math.hypot(c - a, d - b)
 
+    @property
+    def span_deg(self) -> float:
+        """The farthest any joint travels, max(|Δθ1|, |Δθ2|), degrees: what the straight line's
+        duration, and so the move's deadline and the time to simulate it, grow with."""
+        (a, b), (c, d) = self.start_deg, self.goal_deg
+        return max(abs(c - a), abs(d - b))
+
 
 def _text(value: Fraction) -> str:
     """The shortest decimal text of an exact grid value (the grid's values are finite decimals)."""
