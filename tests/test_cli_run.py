@@ -460,6 +460,23 @@ def test_a_path_the_arm_did_not_follow_is_not_a_result(
     assert err.count("error: ") == 2 and "did not follow its path" in err
 
 
+def test_an_elbow_accelerating_at_the_limit_follows_within_its_bound(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """The optimal motion of this move (one of the 200-move atlas's) holds the elbow at 20 rad/s²
+    for 0.1 s, back-driven: with the velocity estimate's lag left in the law it lagged 1.0° against
+    its 0.69° bound and its saving was withheld."""
+    code = main(["run", "--start", "129,35", "--goal", "61,151", "--compare", "linear", "--deadline", "1.85",
+                 "--json"])  # fmt: skip
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    doc = json.loads(out)
+    for path in doc["paths"]:
+        assert path["tracking_ok"] is True, path
+        assert path["max_tracking_error_rad"] < 0.9 * path["tracking_bound_rad"]
+    assert doc["saving_pct"] is not None and doc["saving_pct"] > 0
+
+
 def test_a_host_that_starts_from_the_reported_pose(robot: Robot) -> None:
     """Holding at θ1 = 0°, its lower limit, the controller reports a pose a little below it (the
     shoulder sags when the brakes release); a host that moves from the reported pose is not refused."""

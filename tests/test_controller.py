@@ -89,6 +89,32 @@ def test_state_stays_integer_through_a_run(robot: Robot) -> None:
     only_ints(ctl.duty, "duty")
 
 
+@pytest.mark.parametrize("acceleration", [20.0, -7.5])
+def test_velocity_estimate_under_acceleration_is_the_arms_velocity_now(
+    robot: Robot, acceleration: float
+) -> None:
+    """Encoder counts of a joint accelerating uniformly from rest (the floor of q = a·t²/2 in counts):
+    told the acceleration, the estimate is the true velocity a·t of the tick; not told, it trails by
+    the differencing's half tick and the filter's 2^s − 1 ticks. The reference is the kinematics."""
+    k = constants(robot)
+    rate, per_count = k.rate_hz, 2 * math.pi / robot.actuator.counts_per_joint_rev
+    lag_ticks = (1 << k.vel_filter_shift) - 0.5
+    told, blind = Controller(k), Controller(k)
+    told.prime([0, 0, 0])
+    blind.prime([0, 0, 0])
+    a_q16 = [0, round(acceleration * 2**16), 0]
+    for tick in range(1, 151):
+        t = tick / rate
+        counts = [0, math.floor(acceleration * t * t / 2 / per_count), 0]
+        told.sense(counts, a_q16)
+        blind.sense(counts)
+    v_now = acceleration * 150 / rate
+    resolution = per_count * rate / 2**k.vel_filter_shift  # one count's step through the filter
+    assert told.velocity[1] / 2**16 == pytest.approx(v_now, abs=resolution)
+    assert blind.velocity[1] / 2**16 == pytest.approx(v_now - acceleration * lag_ticks / rate, abs=resolution)
+    assert abs(v_now - told.velocity[1] / 2**16) < abs(acceleration) * lag_ticks / rate / 4
+
+
 def float_ctc(
     robot: Robot, k: FirmwareConstants, q: list[float], qd: list[float], ref: dict[str, list[float]]
 ) -> list[float]:

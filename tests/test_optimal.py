@@ -192,17 +192,9 @@ RIG_MOVES = [
     ((0, -90), (90, 90)),
     ((90, 90), (90, -90)),  # lowering the forearm
     ((135, 0), (20, -40)),  # lowering both
-    pytest.param(
-        (90, 0),
-        (0, 0),
-        marks=pytest.mark.xfail(
-            strict=True,
-            reason="after lowering into a pose held against gravity the rig's arm stops ~0.1° short and "
-            "creeps down at under the gearbox law's 0.01 rad/s, where the smoothed law is partly "
-            "back-driven: it holds (0°, 0°) on 0.191 W, the law's driving form at rest needs 0.202 W "
-            "(the model +2.2%)",
-        ),
-    ),
+    # lowering into the pose held against the most gravity: while the firmware's velocity estimate
+    # lagged, the arm stopped ~0.1° short and crept, and the model read 2.2% above the rig
+    ((90, 0), (0, 0)),
 ]
 
 

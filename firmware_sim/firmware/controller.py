@@ -1,8 +1,9 @@
 """The control ISR and its reference generator: integers only (a test parses this file and fails on
 any float literal, true division or float function).
 
-Every tick the ISR (:meth:`Controller.isr`) samples the encoders, estimates velocity, takes the
-reference of this tick from :class:`Reference`, computes the computed-torque law
+Every tick the ISR (:meth:`Controller.isr`) takes the reference of this tick from
+:class:`Reference`, samples the encoders, estimates velocity (its filter's lag made up at the
+reference's acceleration), computes the computed-torque law
 
     τ = M(q) (q̈d + Kd (q̇d − q̇) + Kp (qd − q)) + C(q, q̇) + G(q) + τ_ff
 
@@ -153,10 +154,21 @@ class Controller:
         self._velocity_q24 = [0, 0, 0]
         self.velocity = [0, 0, 0]
 
-    def sense(self, counts: Vector) -> None:
-        """Positions from the encoders, velocities by differencing and a first-order filter."""
+    def sense(self, counts: Vector, acceleration: Vector | None = None) -> None:
+        """Positions from the encoders; velocities by differencing and a first-order filter, advanced
+        by the lag they have at ``acceleration`` (Q16 rad/s², the reference's: what the arm is
+        being made to do), if given.
+
+        A count step over a tick is the velocity of half a tick ago, and the filter
+        f += (x − f)/2^s trails a ramp by 2^s − 1 ticks: under an acceleration a the estimate lags
+        by a·(2^s − ½) ticks (0.18 rad/s at 20 rad/s² and s = 2). Left in, that lag reaches both
+        the damping term of the law and the back-EMF the drive adds, and the two do not cancel:
+        the arm lags its path by more than the loop's ωn² accounts for (the optimal motion
+        (129°, 35°) → (61°, 151°), whose elbow accelerates at 20 rad/s², lagged 1.0° against its
+        0.69° tracking bound)."""
         k = self.k
         shift = k.vel_filter_shift
+        lag_half_ticks = (2 << shift) - 1  # 2·(2^s − ½)
         for j in range(3):
             c = wrap32(counts[j])
             step = wrap32(c - self.counts[j])
@@ -165,7 +177,10 @@ class Controller:
             f = self._velocity_q24[j]
             f = sat32(f + ((sat32(step * k.vel_per_count_q24) - f) >> shift))
             self._velocity_q24[j] = f
-            self.velocity[j] = f >> 8
+            v = f >> 8
+            if acceleration is not None:
+                v = sat32(v + div(acceleration[j] * lag_half_ticks, 2 * k.rate_hz))
+            self.velocity[j] = v
 
     def computed_torque(self, ref: Reference) -> Vector:
         """τ (Q28 N·m) of the computed-torque law for the reference of this tick."""
@@ -248,12 +263,13 @@ class Controller:
         return self.duty
 
     def isr(self, counts: Vector, ref: Reference | None, tick: int) -> Vector:
-        """One control tick: sense, reference, control law, drive. ``ref`` None: outputs off."""
-        self.sense(counts)
+        """One control tick: reference, sense, control law, drive. ``ref`` None: outputs off."""
         if ref is None:
+            self.sense(counts)
             self.duty = [0, 0, 0]
             self.current = [0, 0, 0]
             self.torque = [0, 0, 0]
             return self.duty
         ref.update(tick)
+        self.sense(counts, ref.acceleration)
         return self.drive(self.computed_torque(ref), ref.velocity)
