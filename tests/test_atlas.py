@@ -73,8 +73,7 @@ def test_local_atlas_stores_every_move_and_method_once(reference: tuple[Path, li
         assert r["applied"] == r["setpoints"] > 0 and isinstance(r["tracking_ok"], bool)
         assert 0 < r["copper_loss_j"] < r["energy_j"]
         assert abs(r["predicted_energy_j"] / r["energy_j"] - 1) < 0.05
-        # no saving for the baseline, nor from a path the arm did not follow within its bound (on
-        # move 0 the optimal motion's tracking error is 0.015 rad against a 0.012 rad bound)
+        # no saving for the baseline, nor from a path the arm did not follow within its bound
         assert (r["saving_pct"] is None) == (r["method"] == "linear" or not r["tracking_ok"])
     by = {(r["move_id"], r["method"]): r for r in table}
     for m in range(5):  # one window per move: every method compared over the same one

@@ -455,7 +455,12 @@ def test_damaged_files_print_nothing_but_the_error(recording: tuple[Path, str], 
         env={k: v for k, v in os.environ.items() if k != "RUST_LOG"},
     )
     codes = json.loads(done.stdout.splitlines()[-1])
-    assert codes.count(1) >= len(files) - 2, codes  # a flip may land on a byte that carries no value
+    recorded = read_samples(path)
+    for damaged, code in zip(files, codes, strict=True):
+        if code == 0:  # the flip fell on a byte that carries no value (Rerun's framing of the chunk)
+            assert damaged.name.startswith("flipped-"), damaged.name
+            assert same_values(read_samples(damaged), recorded), damaged.name
+    assert codes.count(1) >= 0.75 * len(files), codes
     errors = done.stderr.splitlines()
     assert len(errors) == codes.count(1) and all(line.startswith("error: ") for line in errors), done.stderr
 

@@ -113,7 +113,7 @@ def render(doc: dict[str, Any]) -> list[str]:
         gap_text = "—" if gap is None else f"{_pct(gap['median'])}, {_pct(gap['max'])}"
         if m["method"] == OPTIMAL:
             gap_text = "(the optimum)"
-        loses = "—" if m["loses_share"] is None else f"{m['loses_share']:.0%}"
+        loses = "—" if m["loses_share"] is None else f"{m['loses_share']:.1%}"  # 1 of 200: 0.5%, not 0%
         lines.append(
             f"{m['method']:<11}{m['compared']:>9}"
             + "".join(f"{_pct(q.get(k)):>8}" for k in ("min", "q1", "median", "q3", "max"))
