@@ -90,8 +90,8 @@ class Console:
         """Run ``command`` and return its exit status, or 130 if a SIGINT arrived meanwhile, or 141
         if stdout was closed."""
         Console.interrupted = Console.reported = False
-        self._install()
         try:
+            self._install()  # inside: its handler is the first thing it installs
             code = command()
         except KeyboardInterrupt:
             code = INTERRUPTED

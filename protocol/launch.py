@@ -4,14 +4,17 @@ The console scripts (``armhost``, ``armsim-device``) and ``python -m host|firmwa
 :func:`launch` before anything else is imported. Until the program's :class:`~protocol.console.Console`
 takes over, an interrupt ends the process at once with one ``error: interrupted`` line and status 130
 (nothing has been opened yet, so there is nothing to clean up); the imports that would otherwise
-print a traceback run after this. This module imports nothing but ``os`` and ``signal``, so that the
-window before it is Python's own start-up alone.
+print a traceback run after this. This module imports nothing but ``os`` and ``_signal``, which
+Python has loaded before any program runs (``signal``, the wrapper, is not: it builds its enums
+from ``enum``, ``functools`` and ``collections``, ~10 ms of imports during which an interrupt was
+Python's traceback), so that the window before it is Python's own start-up and the few
+milliseconds of importing the package that calls it.
 """
 
 from __future__ import annotations
 
+import _signal  # type: ignore[import-not-found]  # no stub: the C module under `signal`
 import os
-import signal
 
 TYPE_CHECKING = False  # not typing's: importing typing here would widen the window this closes
 if TYPE_CHECKING:
@@ -31,7 +34,7 @@ def launch(main: Callable[[], Callable[[], int]]) -> NoReturn:
     """Install the start-up interrupt handler, then import and run the program: ``main()`` returns
     the program's entry function (imported inside it, after the handler is in place), whose exit
     status ends the process by :meth:`~protocol.console.Console.exit`."""
-    signal.signal(signal.SIGINT, _interrupted_while_starting)
+    _signal.signal(_signal.SIGINT, _interrupted_while_starting)
     program = main()
     from protocol.console import Console
 

@@ -35,6 +35,33 @@ def test_an_interrupt_is_one_line_and_130() -> None:
     assert run_console(command) == (INTERRUPTED, "error: interrupted\n")
 
 
+def test_an_interrupt_while_the_console_installs_itself(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A SIGINT 43 ms into ``armhost run`` once landed in Console's own set-up, after its handler was
+    in place but before the command's ``try``: a traceback and status -2."""
+    import protocol.console as console_module
+
+    real = console_module._tolerant
+
+    def tolerant(stream: object) -> None:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.5)  # the handler runs here and raises
+        real(stream)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(console_module, "_tolerant", tolerant)
+    assert run_console(lambda: 0) == (INTERRUPTED, "error: interrupted\n")
+
+
+def test_launch_imports_nothing_python_has_not_loaded() -> None:
+    """Until launch() has put its handler in place an interrupt is Python's traceback; importing
+    ``signal`` for it (its enums: enum, functools, collections) took ~10 ms of that window."""
+    code = (
+        "import sys; before = set(sys.modules); import protocol.launch; "
+        "print(sorted(set(sys.modules) - before))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "['__future__', 'protocol', 'protocol.launch']", done.stdout
+
+
 def test_an_interrupt_a_library_swallowed_still_ends_the_program() -> None:
     """python-can's clean-up once swallowed the KeyboardInterrupt and the run exited 0: the signal is
     remembered, not only raised."""
