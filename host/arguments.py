@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import errno
 import json
 import math
@@ -32,6 +33,7 @@ __all__ = [
     "short_number",
     "step_deg",
     "writable_path",
+    "write_atomically",
     "write_json_file",
 ]
 
@@ -92,22 +94,42 @@ def step_deg(text: str) -> str:
     return text.strip()
 
 
-def write_json_file(path: str | Path, obj: Any) -> None:
-    """Write ``obj`` as JSON atomically: a reader never sees a half-written file."""
+def write_atomically(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that a reader, or a process killed at any moment, finds the old
+    file or the whole new one, never a part: into a hidden temporary beside it (``.NAME.*.partial``,
+    with the mode ``open()`` would give), synced (a full disk may only say so there), renamed over
+    ``path``, and the directory synced so that the rename survives a crash of the machine too.
+    Raises ``OSError``; the temporary is removed whatever stops the write."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or Path("."))
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+        with os.fdopen(fd, "wb") as fh:
             if hasattr(os, "fchmod"):  # POSIX (Windows has no such mode bits, nor fchmod before 3.13)
                 umask = os.umask(0)
                 os.umask(umask)
                 os.fchmod(fh.fileno(), 0o666 & ~umask)  # as open() would create it (mkstemp: 0600)
-            json.dump(obj, fh, indent=1)
-            fh.write("\n")
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
-        os.unlink(tmp)
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
         raise
+    try:  # a directory opens for fsync on POSIX only
+        directory = os.open(path.parent, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        with contextlib.suppress(OSError):
+            os.fsync(directory)
+    finally:
+        os.close(directory)
+
+
+def write_json_file(path: str | Path, obj: Any) -> None:
+    """Write ``obj`` as JSON atomically (:func:`write_atomically`)."""
+    write_atomically(path, (json.dumps(obj, indent=1) + "\n").encode("utf-8"))
 
 
 def writable_path(

@@ -64,6 +64,7 @@ import pyarrow as pa  # type: ignore[import-untyped]
 import rerun as rr
 import rerun.blueprint as rrb
 
+from host.arguments import write_atomically
 from host.errors import HostError, RecordingError
 from host.streaming import PathSamples, summarize
 
@@ -155,7 +156,10 @@ def record(path: str | Path | None, result: Comparison, *, connect: str | None =
     recording_id = str(uuid.uuid4())
     if path is not None:
         data = encode(result, recording_id)
-        _write_atomically(Path(path), data)
+        try:
+            write_atomically(path, data)
+        except OSError as exc:
+            raise RecordingError(f"cannot write {path}: {exc.strerror or exc}") from exc
     if connect is not None:
         _send(connect, result, recording_id)
     return recording_id
@@ -178,28 +182,6 @@ def encode(result: Comparison, recording_id: str) -> bytes:
     if not data:
         raise RecordingError("cannot encode the recording: the Rerun SDK produced no data")
     return data
-
-
-def _write_atomically(target: Path, data: bytes) -> None:
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".partial", dir=target.parent)
-    except OSError as exc:
-        raise RecordingError(f"cannot write {target}: {exc.strerror or exc}") from exc
-    try:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)  # as open() would create it (mkstemp makes it 0600)
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())  # a full disk may only say so here
-        os.replace(tmp, target)
-    except BaseException as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        if isinstance(exc, OSError):
-            raise RecordingError(f"cannot write {target}: {exc.strerror or exc}") from exc
-        raise
 
 
 def check_viewer(url: str, *, timeout_s: float = 5.0) -> None:

@@ -18,7 +18,7 @@ import pytest
 
 from host.atlas.engine import Job, Settings, batches, run_atlas, run_batch
 from host.atlas.moves import Move, goal_grid, read_moves_file, sample_moves
-from host.atlas.store import MANIFEST, read_table
+from host.atlas.store import MANIFEST, Store, read_table
 from host.cli import main
 from host.errors import AtlasError
 from host.grid import Grid
@@ -222,6 +222,22 @@ def test_the_longest_moves_run_first() -> None:
     order: list[list[int]] = []
     run_atlas(job, batches(moves, 2), lambda rs: order.append(sorted({r["move_id"] for r in rs})), workers=1)
     assert order == [[2, 3], [0, 1], [4]]  # travel 45°, 21°, 2°
+
+
+def test_a_write_a_kill_cut_short_is_cleared_on_the_next_open(tmp_path: Path) -> None:
+    """A SIGKILL mid-write leaves the writer's hidden temporary (``.NAME.*.partial``) beside the
+    batches: the store's next open removes it, and the dataset never reads it."""
+    import tempfile
+
+    out = tmp_path / "atlas"
+    manifest = {"robot_digest": "sha256:x", "settings": {}, "moves": []}
+    Store(out, manifest, resume=False).append([{"move_id": 0, "method": "linear", "status": "ok"}])
+    fd, _ = tempfile.mkstemp(prefix=".batch-0000001-1.parquet.", suffix=".partial", dir=out)
+    os.write(fd, b"PAR1 half a file")
+    os.close(fd)
+    assert [r["move_id"] for r in read_table(out).to_pylist()] == [0]  # skipped by the reader
+    Store(out, manifest, resume=True)
+    assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "batch-0000000-1.parquet"]
 
 
 def test_goal_grid_and_sampled_moves(robot: Robot, grid_1deg: Grid) -> None:

@@ -5,8 +5,9 @@
   starts; a resume must bring the same moves, settings and robot, or it is refused.
 - ``batch-<first move>-<moves>.parquet``: one file per finished batch, every row of its moves (one
   per move × method, :data:`SCHEMA`). Written to a hidden temporary name in the directory, synced
-  and renamed: a reader, or a resume after a SIGKILL at any moment, sees a batch whole or not at
-  all. A leftover temporary file (the kill came mid-write) is removed on the next open.
+  and renamed (:func:`host.arguments.write_atomically`): a reader, or a resume after a SIGKILL at
+  any moment, sees a batch whole or not at all. A leftover temporary file (the kill came mid-write)
+  is removed on the next open.
 
 The names starting with ``_`` and ``.`` are what pyarrow's dataset discovery skips, so the directory
 reads back as one table::
@@ -20,13 +21,13 @@ reads back as one table::
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import pyarrow as pa  # type: ignore[import-untyped]
 import pyarrow.parquet as pq  # type: ignore[import-untyped]
 
+from host.arguments import write_atomically
 from host.atlas.moves import Move
 from host.errors import AtlasError
 
@@ -114,7 +115,7 @@ class Store:
                 raise AtlasError(f"--out: cannot create {directory}: {exc.strerror or exc}") from None
             self._write_atomically(existing, (json.dumps(manifest, indent=1) + "\n").encode("utf-8"))
             self.manifest = manifest
-        for leftover in self.path.glob(".batch-*.tmp"):  # a write a kill interrupted
+        for leftover in self.path.glob(".*.partial"):  # a write a kill interrupted
             leftover.unlink(missing_ok=True)
 
     def _check(self, existing: Path, manifest: dict[str, Any]) -> dict[str, Any]:
@@ -171,23 +172,7 @@ class Store:
         return target
 
     def _write_atomically(self, target: Path, data: bytes) -> None:
-        tmp = self.path / f".batch-{target.name}.{os.getpid()}.tmp"
         try:
-            with open(tmp, "wb") as fh:
-                fh.write(data)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, target)
+            write_atomically(target, data)
         except OSError as exc:
-            tmp.unlink(missing_ok=True)
             raise AtlasError(f"--out: cannot write {target}: {exc.strerror or exc}") from None
-        try:  # the rename itself must survive a crash of the machine, not only of the process
-            fd = os.open(self.path, os.O_RDONLY)
-        except OSError:
-            return
-        try:
-            os.fsync(fd)
-        except OSError:
-            pass
-        finally:
-            os.close(fd)
