@@ -700,7 +700,7 @@ def read_samples(path: str | Path) -> tuple[list[PathSamples], dict[str, Any]]:
         "grid_cost": [float(v) for v in _array(run, "grid_cost", path)],
         "late": [m for m, late in zip(methods, _array(run, "late", path), strict=True) if late],
         "deadline_s": float(_array(run, "deadline_s", path)[0]),
-        "predicted_j": [float(v) for v in _array(run, "predicted_j", path)] if "predicted_j" in run else None,
+        "predicted_j": [float(v) for v in _array(run, "predicted_j", path)],
         "recording_id": _texts(run, "recording_id", path)[0],
         "settings": {key: _python(settings[key]) for key in sorted(settings)},
     }
@@ -724,7 +724,7 @@ def read_report(path: str | Path) -> tuple[Report, dict[str, Any]]:
         [value(v) for v in run["grid_cost"]],
         run["deadline_s"],
         run["late"],
-        None if run["predicted_j"] is None else [value(v) for v in run["predicted_j"]],
+        [value(v) for v in run["predicted_j"]],
     )
     return report, run
 

@@ -51,6 +51,7 @@ __all__ = [
     "batches",
     "code_version",
     "deadline_setting",
+    "longest_first",
     "move_rows",
     "run_atlas",
     "run_batch",
@@ -61,8 +62,8 @@ log = logging.getLogger(__name__)
 
 DEFAULT_METHODS = ("optimal", "paper", "equal-time", BASELINE)
 DEFAULT_WORKERS = 2
-# Moves per task. A move of the four default methods takes ~1.3 s of a worker; a task's overhead in
-# the engine (scheduling, the round trip, the client's Parquet write) was measured at ~10–30 ms
+# Moves per task. A move of the four default methods takes ~2.2 s of a worker; a task's overhead in
+# the engine (scheduling, the round trip, the client's Parquet write) was measured at ~15–30 ms
 # (bench/bench_atlas.py), so even one move per task stays under 5 %; four keeps the store's files few
 # while a resume loses at most four moves of work per worker and the last tasks still balance.
 DEFAULT_BATCH = 4
