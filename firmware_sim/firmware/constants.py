@@ -129,7 +129,6 @@ class FirmwareConstants:
     position_shift: int  # counts × rad_per_count_qn >> position_shift is the angle in Q28
     vel_per_count_q24: int  # rad/s for one count per tick
     vel_filter_shift: int
-    vel_lag_s_q24: int  # how far the filtered velocity trails under acceleration: (2^s − ½) ticks, in s
     current_per_adc_q24: int
     # drive
     amp_per_nm_q16: int  # 1 / (N η kt): the motor drives the load (and holding)
@@ -237,9 +236,6 @@ def build_constants(
             " rad/s",
         ),
         vel_filter_shift=velocity_filter_shift,
-        # a count step over a tick is the velocity of half a tick ago, and f += (x − f)/2^s trails a
-        # ramp by 2^s − 1 ticks
-        vel_lag_s_q24=q(((1 << velocity_filter_shift) - 0.5) / rate_hz, 24),
         current_per_adc_q24=q(
             a.current_adc_range_a / (1 << (a.current_adc_bits - 1)),
             24,

@@ -161,13 +161,14 @@ class Controller:
 
         A count step over a tick is the velocity of half a tick ago, and the filter
         f += (x − f)/2^s trails a ramp by 2^s − 1 ticks: under an acceleration a the estimate lags
-        by a·(2^s − ½) ticks (``vel_lag_s_q24``; 0.07 rad/s at 20 rad/s², s = 2 and 1 kHz). Left
-        in, that lag reaches both the damping term of the law and the back-EMF the drive adds, and
-        the two do not cancel: the arm lags its path by more than the loop's ωn² accounts for (the
-        optimal motion (129°, 35°) → (61°, 151°), whose elbow accelerates at 20 rad/s², lagged 1.0°
-        against its 0.69° tracking bound)."""
+        by a·(2^s − ½) ticks (0.07 rad/s at 20 rad/s², s = 2, 1 kHz). Left in, that lag reaches both
+        the damping term of the law and the back-EMF the drive adds, and the two do not cancel:
+        the arm lags its path by more than the loop's ωn² accounts for (the optimal motion
+        (129°, 35°) → (61°, 151°), whose elbow accelerates at 20 rad/s², lagged 1.0° against its
+        0.69° tracking bound)."""
         k = self.k
         shift = k.vel_filter_shift
+        lag_half_ticks = (2 << shift) - 1  # 2·(2^s − ½)
         for j in range(3):
             c = wrap32(counts[j])
             step = wrap32(c - self.counts[j])
@@ -178,7 +179,7 @@ class Controller:
             self._velocity_q24[j] = f
             v = f >> 8
             if acceleration is not None:
-                v = sat32(v + mul(acceleration[j], k.vel_lag_s_q24, 24))
+                v = sat32(v + div(acceleration[j] * lag_half_ticks, 2 * k.rate_hz))
             self.velocity[j] = v
 
     def computed_torque(self, ref: Reference) -> Vector:
