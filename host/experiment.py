@@ -9,6 +9,11 @@ deadline defaults to the duration of the baseline, the straight path as the proj
 paper's: every move at the velocity limit, FIR-smoothed). A motion that cannot arrive by the
 deadline is streamed and measured over a window of its own, and reported as late, not compared.
 
+Where the deadline is later than the straight path needs, a comparison that includes the straight
+path also streams it slowed uniformly to arrive at the deadline (:data:`SLOWED`,
+:mod:`host.baselines`): the saving against the cheaper of the two straight lines is the
+comparison's first, against the other beside it.
+
 ``armhost run``, ``armhost reproduce`` and batch studies all call :class:`Experiment`.
 """
 
@@ -21,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from host.baselines import LINEAR, SLOWED, honest_baseline, slowed_line
 from host.devices import Controller
 from host.energy import WindowEnergy, check_motion, checked_from_path, window_energy
 from host.errors import HostError, MotionInfeasibleError
@@ -36,6 +42,7 @@ from protocol.robot import Robot
 __all__ = [
     "BASELINE",
     "PREDICTION_BOUND_PCT",
+    "SLOWED",
     "Comparison",
     "Experiment",
     "Motion",
@@ -43,9 +50,10 @@ __all__ = [
     "prediction_error_pct",
     "prediction_ok",
     "saving_pct",
+    "spent_j",
 ]
 
-BASELINE = "linear"  # what savings are measured against
+BASELINE = LINEAR  # the paper's baseline: its duration is the default deadline
 # How far (%) a measured supply energy may be from the energy model's prediction and still be a
 # measurement of the motion predicted. The model is within 1% of the rig's power analyzer on every
 # motion the tests measure (tests/test_optimal.py, tests/test_cli_run.py), at worst 1.5% (the
@@ -147,11 +155,23 @@ class Comparison:
     def methods(self) -> list[str]:
         return [m.method for m in self.motions]
 
-    def saving_pct(self, *, copper: bool = False) -> float | None:
-        """The first motion's saving against the baseline over the shared window (percent), in
-        supply energy or in copper loss (:func:`saving_pct`)."""
+    @property
+    def baseline(self) -> str:
+        """The baseline the saving is given against first: the cheaper straight line measured
+        (:func:`host.baselines.honest_baseline`)."""
+        return honest_baseline(spent_j(self.summaries, self.late))
+
+    def saving_pct(self, *, copper: bool = False, baseline: str | None = None) -> float | None:
+        """The first motion's saving against ``baseline`` (default: :attr:`baseline`) over the shared
+        window (percent), in supply energy or in copper loss (:func:`saving_pct`)."""
         predicted = [p.supply_j for p in self.predicted] if self.predicted else None
-        return saving_pct(self.summaries, self.late, copper=copper, predicted_j=predicted)
+        return saving_pct(
+            self.summaries,
+            self.late,
+            copper=copper,
+            baseline=baseline or self.baseline,
+            predicted_j=predicted,
+        )
 
 
 def prediction_error_pct(measured_j: float, predicted_j: float | None) -> float | None:
@@ -194,6 +214,11 @@ def saving_pct(
     if copper:
         return 100.0 * (1.0 - by[main].copper_loss_j / by[baseline].copper_loss_j)
     return 100.0 * (1.0 - by[main].energy_j / by[baseline].energy_j)
+
+
+def spent_j(summaries: list[PathSummary], late: list[str]) -> dict[str, float | None]:
+    """Supply energy by method, ``None`` for a path that is late or was not followed."""
+    return {s.method: None if s.method in late or s.tracking_ok is False else s.energy_j for s in summaries}
 
 
 Progress = Callable[[str, float], None]
@@ -243,6 +268,11 @@ class Experiment:
             self.deadline_s = baseline.trajectory.duration_s
         self.window_s = window_for(self.deadline_s)
         self.motions = [baseline if m == BASELINE else self._plan(m) for m in self.methods]
+        if BASELINE in self.methods:  # the honest baseline beside the paper's, where there is time to slow
+            slowed = self._slowed(baseline)
+            if slowed is not None:
+                self.methods.insert(self.methods.index(BASELINE) + 1, SLOWED)
+                self.motions.insert(self.methods.index(SLOWED), slowed)
         self.predicted = [
             window_energy(
                 self.robot,
@@ -251,6 +281,22 @@ class Experiment:
             )
             for m in self.motions
         ]
+
+    def _slowed(self, baseline: Motion) -> Motion | None:
+        """The straight line slowed uniformly to the deadline (:func:`host.baselines.slowed_line`), or
+        ``None`` where the deadline leaves it no time to slow."""
+        assert self.deadline_s is not None and baseline.plan is not None
+        try:
+            traj = slowed_line(
+                self.robot,
+                np.radians(baseline.plan.path_deg),
+                self.deadline_s,
+                velocity_limit=self.robot.limits.velocity_rad_s,
+                acceleration_limit=self.acceleration_limit,
+            )
+        except MotionInfeasibleError as exc:  # slower needs less torque: only a hold it cannot bear
+            raise MotionInfeasibleError(f"{SLOWED}: {exc}") from exc
+        return None if traj is None else Motion(SLOWED, traj, baseline.plan)
 
     def _plan(self, method: str) -> Motion:
         try:

@@ -16,7 +16,8 @@ a window shared by every motion compared (the deadline plus the hold, in whole a
    :func:`host.trajectory.from_path` built for lower accelerations, which lower and broaden the
    rounded corners), each timed optimally; the refined motion is kept only if it predicts less
    energy;
-4. never returns a motion the model predicts to cost more than the optimally timed straight line.
+4. never returns a motion the model predicts to cost more than the optimally timed straight line,
+   nor than the straight line slowed uniformly to the deadline (:mod:`host.baselines`).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from host.baselines import LINEAR, SLOWED, honest_baseline, slowed_line
 from host.energy import WindowEnergy, checked_from_path, hold_power, window_energy
 from host.errors import MotionInfeasibleError, PlanningError, TrajectoryError
 from host.grid import Grid
@@ -95,9 +97,11 @@ class OptimalMotion:
     where start and goal are the same pose; :attr:`chosen_text` in words); ``energy``: its
     predicted energies over ``window_s``; ``deadline_s``: it arrives by then; ``baseline_j``: the
     straight line as ``armhost run`` times it and ``linear_optimal_j`` timed optimally, both over
-    the same window; ``candidates``: every candidate's figures; ``timings_ms``: planning steps
-    (``plan`` the grid searches, ``screen`` the coarse timings, ``timing`` the fine ones,
-    ``refine`` the joint refinement, ``total``); ``newton_steps``: of every timing solved."""
+    the same window; ``slowed_j`` the straight line slowed uniformly to the deadline
+    (:func:`host.baselines.slowed_line`; ``None`` where the deadline is the straight line's);
+    ``candidates``: every candidate's figures; ``timings_ms``: planning steps (``plan`` the grid
+    searches, ``screen`` the coarse timings, ``timing`` the fine ones, ``refine`` the joint
+    refinement, ``total``); ``newton_steps``: of every timing solved."""
 
     trajectory: Trajectory
     chosen: str
@@ -109,6 +113,7 @@ class OptimalMotion:
     candidates: tuple[Candidate, ...]
     timings_ms: dict[str, float] = field(default_factory=dict)
     newton_steps: int = 0
+    slowed_j: float | None = None
 
     @property
     def chosen_text(self) -> str:
@@ -140,6 +145,17 @@ class OptimalMotion:
         """Predicted saving against the straight line as ``armhost run`` times it (%)."""
         return 100.0 * (1.0 - self.energy.supply_j / self.baseline_j)
 
+    @property
+    def baseline(self) -> str:
+        """The cheaper straight line as predicted (:func:`host.baselines.honest_baseline`)."""
+        return honest_baseline({LINEAR: self.baseline_j, SLOWED: self.slowed_j})
+
+    @property
+    def honest_saving_pct(self) -> float:
+        """Predicted saving against :attr:`baseline` (%)."""
+        against = self.slowed_j if self.baseline == SLOWED and self.slowed_j is not None else self.baseline_j
+        return 100.0 * (1.0 - self.energy.supply_j / against)
+
     def to_json(self) -> dict[str, object]:
         return {
             "chosen": self.chosen,
@@ -149,7 +165,13 @@ class OptimalMotion:
             "deadline_s": self.deadline_s,
             "baseline_j": self.baseline_j,
             "linear_optimal_j": self.linear_optimal_j,
-            "saving_pct": self.saving_pct,
+            "slowed_j": self.slowed_j,
+            "baseline": self.baseline,
+            "saving_pct": self.honest_saving_pct,
+            "linear_saving_pct": self.saving_pct,
+            "slowed_saving_pct": None
+            if self.slowed_j is None
+            else 100.0 * (1.0 - self.energy.supply_j / self.slowed_j),
             "candidates": [c.to_json() for c in self.candidates],
             "timings_ms": dict(self.timings_ms),
             "newton_steps": self.newton_steps,
@@ -423,6 +445,23 @@ def optimal_motion(
         if result.energy.supply_j > floor:
             chosen, result = linear.name, linear.timed
     trajectory, energy = result.trajectory, result.energy
+    slowed_j: float | None = None
+    if linear.path_deg is not None:  # the straight line slowed to the deadline is a motion too
+        try:
+            slowed = slowed_line(
+                robot,
+                np.radians(linear.path_deg),
+                deadline,
+                velocity_limit=robot.limits.velocity_rad_s,
+                acceleration_limit=acceleration_limit,
+            )
+        except MotionInfeasibleError:
+            slowed = None
+        if slowed is not None:
+            slow = _Trace(SLOWED, linear.path_deg, slowed.q, slowed)
+            arriving.append((slow, window_energy(robot, slowed, window)))
+            slowed_j = arriving[-1][1].supply_j
+            traces.append(slow)
     if arriving:  # a candidate as planned is itself a motion: it stands where no timing spends less
         t, as_planned = min(arriving, key=lambda pair: pair[1].supply_j)
         if t.project is not None and as_planned.supply_j < energy.supply_j:
@@ -442,6 +481,7 @@ def optimal_motion(
         candidates,
         timings,
         steps[0],
+        slowed_j,
     )
 
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from host.baselines import SLOWED, honest_baseline
 from host.experiment import (
     BASELINE,
     PREDICTION_BOUND_PCT,
@@ -18,6 +19,7 @@ from host.experiment import (
     prediction_error_pct,
     prediction_ok,
     saving_pct,
+    spent_j,
 )
 from host.streaming import PathSummary
 from host.window import HOLD_S
@@ -45,8 +47,21 @@ class Report:
     late: list[str]
     predicted_j: list[float | None] | None = None  # the energy model's supply energy, per path
 
-    def saving_pct(self, *, copper: bool = False) -> float | None:
-        return saving_pct(self.summaries, self.late, copper=copper, predicted_j=self.predicted_j)
+    @property
+    def baseline(self) -> str:
+        """The baseline the saving is given against first: the cheaper straight line measured
+        (:func:`host.baselines.honest_baseline`)."""
+        return honest_baseline(spent_j(self.summaries, self.late))
+
+    def saving_pct(self, *, copper: bool = False, baseline: str | None = None) -> float | None:
+        """The first path's saving against ``baseline`` (default: :attr:`baseline`), percent."""
+        return saving_pct(
+            self.summaries,
+            self.late,
+            copper=copper,
+            baseline=baseline or self.baseline,
+            predicted_j=self.predicted_j,
+        )
 
 
 def report_of(comparison: Comparison) -> Report:
@@ -80,23 +95,35 @@ def paths_json(report: Report) -> list[dict[str, object]]:
 
 
 def summary_json(report: Report) -> dict[str, object]:
-    """The comparison's figures as JSON: paths, savings, deadline and the shared window."""
+    """The comparison's figures as JSON: paths, savings, deadline and the shared window.
+
+    ``saving_pct`` and ``copper_saving_pct`` are against ``baseline``, the cheaper straight line
+    measured (:func:`host.baselines.honest_baseline`): ``linear-slowed`` (slowed to the deadline,
+    where the comparison has it) or ``linear`` (the paper's, at the velocity limit);
+    ``linear_saving_pct`` and ``slowed_saving_pct`` (and their copper figures) against each, ``None``
+    where it was not measured."""
     compared = [s.window_s for s in report.summaries if s.method not in report.late]
     return {
         "paths": paths_json(report),
         "deadline_s": report.deadline_s,
         "window_s": compared[0] if compared else None,
+        "baseline": report.baseline,
         "saving_pct": report.saving_pct(),
         "copper_saving_pct": report.saving_pct(copper=True),
+        "linear_saving_pct": report.saving_pct(baseline=BASELINE),
+        "linear_copper_saving_pct": report.saving_pct(copper=True, baseline=BASELINE),
+        "slowed_saving_pct": report.saving_pct(baseline=SLOWED),
+        "slowed_copper_saving_pct": report.saving_pct(copper=True, baseline=SLOWED),
     }
 
 
 def paths_table(report: Report) -> list[str]:
     """The table of paths, the saving line and how the window was chosen."""
     predicted = report.predicted_j or [None] * len(report.summaries)
+    width = max([11, *(len(s.method) + 1 for s in report.summaries)])
     lines = [
-        f"{'path':<11}{'moves':>6}{'duration':>10}{'supply energy':>15}{'predicted':>11}{'copper loss':>13}"
-        f"{'max error':>11}"
+        f"{'path':<{width}}{'moves':>6}{'duration':>10}{'supply energy':>15}{'predicted':>11}"
+        f"{'copper loss':>13}{'max error':>11}"
     ]
     for s, m, p in zip(report.summaries, report.moves, predicted, strict=True):
         moves = "—" if m is None else str(m)
@@ -113,17 +140,27 @@ def paths_table(report: Report) -> list[str]:
             late += f"  MEASURED {off:.1f}% {way} PREDICTED (bound {PREDICTION_BOUND_PCT:g}%)"
         guess = "—" if p is None else f"{p:.4f} J"
         lines.append(
-            f"{s.method:<11}{moves:>6}{s.duration_s:>9.3f}s{s.energy_j:>13.4f} J{guess:>11}"
+            f"{s.method:<{width}}{moves:>6}{s.duration_s:>9.3f}s{s.energy_j:>13.4f} J{guess:>11}"
             f"{s.copper_loss_j:>11.4f} J{np.degrees(s.max_tracking_error_rad):>10.3f}°{late}"
         )
-    saving = report.saving_pct()
     first = report.summaries[0].method if report.summaries else None
-    if saving is not None:
-        clipped = [s.method for s in report.summaries if s.over_range_s > 0 and s.method not in report.late]
-        caveat = f" (under-read: the analyzer was over range on {', '.join(clipped)})" if clipped else ""
+    clipped = [s.method for s in report.summaries if s.over_range_s > 0 and s.method not in report.late]
+    caveat = f" (under-read: the analyzer was over range on {', '.join(clipped)})" if clipped else ""
+    both = {s.method for s in report.summaries} >= {SLOWED, BASELINE}
+    other = SLOWED if report.baseline == BASELINE else BASELINE
+    for baseline in (report.baseline, other) if both else (report.baseline,):  # the cheaper first
+        saving = report.saving_pct(baseline=baseline)
+        if saving is None:
+            continue
+        against = baseline
+        if both:
+            how = "slowed to the deadline" if baseline == SLOWED else "at the velocity limit, then holding"
+            against = (
+                f"{'the cheaper straight line, ' if baseline == report.baseline else ''}{baseline} ({how})"
+            )
         lines.append(
-            f"saving of {first} against {BASELINE}: {saving:.1f}% of the supply energy, "
-            f"{report.saving_pct(copper=True):.1f}% of the copper loss{caveat}"
+            f"saving of {first} against {against}: {saving:.1f}% of the supply energy, "
+            f"{report.saving_pct(copper=True, baseline=baseline):.1f}% of the copper loss{caveat}"
         )
     compared = [s for s in report.summaries if s.method not in report.late]
     if compared:

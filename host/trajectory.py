@@ -25,7 +25,15 @@ import numpy as np
 
 from host.errors import TrajectoryError
 
-__all__ = ["MAX_RAMP_S", "Trajectory", "TrajectoryError", "check_limits", "from_path", "from_positions"]
+__all__ = [
+    "MAX_RAMP_S",
+    "Trajectory",
+    "TrajectoryError",
+    "check_limits",
+    "from_path",
+    "from_positions",
+    "path_duration_s",
+]
 
 # The longest a joint may take to reach the velocity limit from rest, v_max / a_max (s). The first
 # box filter lasts twice that (T₁ = 2·v_max / a_max), so this bounds the filter's length, the
@@ -126,13 +134,13 @@ def from_path(
     if len(steps) and np.ptp(steps) > 1e-9 * max(1.0, float(np.max(steps))):
         raise TrajectoryError("grid path steps are not all the same size")
     move_s = float(steps[0]) / velocity_limit if len(steps) else 0.0
-    n_path = math.ceil(round(move_s * (len(path) - 1) * rate_hz, 9))
+    n_path, w1, w2 = _samples(
+        move_s * (len(path) - 1), velocity_limit, acceleration_limit, rate_hz, jerk_fraction
+    )
     knots = np.arange(len(path)) * move_s
     times = np.arange(n_path + 1) / rate_hz
     q_lin = np.stack([np.interp(times, knots, path[:, j]) for j in range(joints)], axis=1)
     v = np.diff(q_lin, axis=0) * rate_hz  # mean velocity over each sample interval: |v| ≤ v_max
-    w1 = max(1, math.ceil(round(2 * velocity_limit / acceleration_limit * rate_hz, 9)))
-    w2 = max(1, round(w1 * jerk_fraction))
     zero = np.zeros((1, joints))
     # interval velocities, at rest one interval before and after
     vi = np.vstack([zero, _box(_box(v, w1), w2), zero]) if len(v) else np.vstack([zero, zero])
@@ -146,6 +154,38 @@ def from_path(
     traj = Trajectory(rate_hz, t, q, qd, qdd, velocity_limit, acceleration_limit)
     _check(traj)
     return traj
+
+
+def _samples(
+    path_s: float, velocity_limit: float, acceleration_limit: float, rate_hz: float, jerk_fraction: float
+) -> tuple[int, int, int]:
+    """Sample intervals of :func:`from_path`'s timing: the grid path's (``path_s`` at the velocity
+    limit), the first box filter's and the second's."""
+    n_path = math.ceil(round(path_s * rate_hz, 9))
+    w1 = max(1, math.ceil(round(2 * velocity_limit / acceleration_limit * rate_hz, 9)))
+    w2 = max(1, round(w1 * jerk_fraction))
+    return n_path, w1, w2
+
+
+def path_duration_s(
+    path_rad: np.ndarray,
+    *,
+    velocity_limit: float,
+    acceleration_limit: float,
+    rate_hz: float = 1000.0,
+    jerk_fraction: float = 0.25,
+) -> float:
+    """How long :func:`from_path`'s trajectory of ``path_rad`` lasts (s), without building it: the
+    grid path at the velocity limit plus both filters (a path of one node: 0)."""
+    path = np.asarray(path_rad, dtype=np.float64)
+    if len(path) < 2:
+        return 0.0
+    step = float(np.max(np.abs(path[1] - path[0])))
+    n_path, w1, w2 = _samples(
+        step / velocity_limit * (len(path) - 1), velocity_limit, acceleration_limit, rate_hz, jerk_fraction
+    )
+    # v has n_path intervals; each box of w widens it by w - 1; a still interval at either end
+    return (n_path + w1 + w2) / rate_hz if n_path else 0.0
 
 
 def from_positions(

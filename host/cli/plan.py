@@ -18,6 +18,7 @@ from host.arguments import (
     writable_path,
     write_json_file,
 )
+from host.baselines import SLOWED
 from host.errors import CliError, HostError
 from host.grid import MAX_NODES, Grid
 from host.optimal import MOTION_METHODS, OPTIMAL, OptimalMotion, optimal_motion
@@ -179,7 +180,20 @@ def _optimal_summary(found: OptimalMotion, robot: Robot, acceleration_limit: flo
         f"  supply energy    {found.energy.supply_j:.4f} J predicted over the {found.window_s:.2f} s "
         f"window (copper {found.energy.copper_j:.4f} J)",
     ]
-    if not found.holds_still:
+    if not found.holds_still and found.slowed_j is not None:  # the cheaper straight line first
+        slowed = (
+            f"  vs slowed line   {found.slowed_j:.4f} J slowed uniformly to the deadline: "
+            f"{_less(found.energy.supply_j, found.slowed_j)}"
+        )
+        paper = (
+            f"  vs linear        {lin:.4f} J as the paper times it, then holding: "
+            f"{_less(found.energy.supply_j, lin)}"
+        )
+        lines.extend([slowed, paper] if found.baseline == SLOWED else [paper, slowed])
+        lines.append(
+            f"  vs linear timed  {lin_opt:.4f} J timed optimally: {_less(found.energy.supply_j, lin_opt)}"
+        )
+    elif not found.holds_still:
         lines.append(
             f"  vs linear        {lin:.4f} J as the paper times it: {_less(found.energy.supply_j, lin)}; "
             f"{lin_opt:.4f} J timed optimally: {_less(found.energy.supply_j, lin_opt)}"
