@@ -69,9 +69,28 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict
 
 def test_local_atlas_stores_every_move_and_method_once(reference: tuple[Path, list[dict[str, Any]]]) -> None:
     out, table = reference
+    slowed = [r for r in table if r["method"] == "linear-slowed"]
+    table = [r for r in table if r["method"] != "linear-slowed"]
     assert sorted((r["move_id"], r["method"]) for r in table) == [
         (m, method) for m in range(5) for method in ("linear", "optimal", "paper")
     ]
+    # the straight line slowed to the deadline: a row of its own on every move whose deadline (the
+    # slowest grid path's) is later than the straight line's, arriving at it within a sample
+    assert slowed and len({r["move_id"] for r in slowed}) == len(slowed)
+    for r in slowed:
+        assert (
+            r["status"] == "ok" and r["deadline_s"] - 1e-3 - 1e-9 <= r["duration_s"] <= r["deadline_s"] + 1e-9
+        )
+    by = {(r["move_id"], r["method"]): r for r in table + slowed}
+    for m in range(5):
+        lin, best = by[(m, "linear")], by[(m, "optimal")]
+        slow = by.get((m, "linear-slowed"))
+        if slow is None:
+            assert lin["duration_s"] >= lin["deadline_s"] - 1e-3 and best["slowed_saving_pct"] is None
+            continue
+        assert best["slowed_saving_pct"] == pytest.approx(100 * (1 - best["energy_j"] / slow["energy_j"]))
+        cheaper = min(lin["energy_j"], slow["energy_j"])
+        assert best["line_saving_pct"] == pytest.approx(100 * (1 - best["energy_j"] / cheaper))
     manifest = json.loads((out / MANIFEST).read_text())
     assert len(batch_files(out)) == 5  # --batch 1: one file per move
     for r in table:
@@ -91,7 +110,7 @@ def test_local_atlas_stores_every_move_and_method_once(reference: tuple[Path, li
     # pyarrow alone reads the directory back (the manifest is skipped)
     import pyarrow.parquet as pq
 
-    assert pq.read_table(out).num_rows == len(table)
+    assert pq.read_table(out).num_rows == len(table) + len(slowed)
 
 
 def test_rows_do_not_depend_on_the_batch_or_the_process(
@@ -105,7 +124,7 @@ def test_rows_do_not_depend_on_the_batch_or_the_process(
     assert job.robot_digest == manifest["robot_digest"]
     moves = [Move.from_json(k, m) for k, m in enumerate(manifest["moves"])]
     alone = run_batch(job, [moves[3]])
-    after = run_batch(job, [moves[1], moves[3]])[3:]
+    after = [r for r in run_batch(job, [moves[1], moves[3]]) if r["move_id"] == 3]
     stored = sorted((r for r in table if r["move_id"] == 3), key=lambda r: r["method"])
     for got in (alone, after):
         got = sorted(got, key=lambda r: r["method"])
@@ -238,7 +257,9 @@ def test_scheduler_and_two_workers_lose_no_move_when_one_is_killed(
             p.kill()
             p.wait()
     table = rows(out)
-    assert sorted(r["move_id"] for r in table) == sorted(m for m in range(5) for _ in range(3))  # once each
+    assert sorted((r["move_id"], r["method"]) for r in table) == sorted(
+        (r["move_id"], r["method"]) for r in reference[1]
+    )  # each move and method once
     assert measured(table) == measured(reference[1])
 
 
@@ -340,7 +361,8 @@ def test_a_copied_or_stray_batch_file_is_an_error_naming_the_files(
     shutil.copytree(reference[0], out)
     first = batch_files(out)[0]
     shutil.copy(first, out / "copy.parquet")
-    assert pq.read_table(out).num_rows == 18  # the plain read counts move 0 twice
+    rows_of_0 = sum(1 for r in reference[1] if r["move_id"] == 0)
+    assert pq.read_table(out).num_rows == len(reference[1]) + rows_of_0  # the plain read counts move 0 twice
     with pytest.raises(AtlasError, match=r"copy\.parquet"):
         read_table(out)
     code, line = _error(capsys, "atlas", "report", str(out))

@@ -34,7 +34,7 @@ import numpy as np
 from host.atlas.moves import Move
 from host.devices import VirtualController
 from host.errors import AtlasError, HostError, StreamError
-from host.experiment import BASELINE, Comparison, Experiment, plan_motion, saving_pct
+from host.experiment import BASELINE, SLOWED, Comparison, Experiment, plan_motion, saving_pct
 from host.grid import Grid
 from host.optimal import OPTIMAL
 from host.powermap import power_map
@@ -243,10 +243,12 @@ def _refused(job: Job, move: Move, method: str, status: str, reason: str) -> dic
 
 
 def move_rows(job: Job, rig: Rig, move: Move) -> list[dict[str, Any]]:
-    """One row per method of ``move``: what the analyzer measured and the energy model predicted
-    (the fields of :func:`host.report.paths_json`), the saving against the baseline, and why a method
-    has no figures (``infeasible``: it cannot be planned or the actuators cannot produce it, with the
-    reason; ``failed``: its stream failed)."""
+    """One row per method of ``move``, and one for the straight line slowed to the deadline
+    (``linear-slowed``) where the deadline is later than the straight line's: what the analyzer
+    measured and the energy model predicted (the fields of :func:`host.report.paths_json`), the
+    savings against ``linear``, against ``linear-slowed`` and against the cheaper of the two, and
+    why a method has no figures (``infeasible``: it cannot be planned or the actuators cannot produce
+    it, with the reason; ``failed``: its stream failed)."""
     settings = job.settings
     robot, grid = rig.robot, rig.grid
     methods = list(settings.methods)
@@ -292,7 +294,10 @@ def move_rows(job: Job, rig: Rig, move: Move) -> list[dict[str, Any]]:
             for m in methods[len(comparison.motions) :]:
                 refused[m] = _refused(job, move, m, "failed", str(exc))
         measured = _measured(job, move, comparison)
-    return [measured[m] if m in measured else refused[m] for m in settings.methods]
+    rows = [measured[m] if m in measured else refused[m] for m in settings.methods]
+    if SLOWED in measured:  # the straight line slowed to the deadline, where the comparison had it
+        rows.append(measured[SLOWED])
+    return rows
 
 
 def _why(
@@ -319,6 +324,7 @@ def _why(
 def _measured(job: Job, move: Move, comparison: Comparison) -> dict[str, dict[str, Any]]:
     rows = {}
     summaries, late = comparison.summaries, comparison.late
+    line = comparison.baseline  # the cheaper straight line measured
     for k, path in enumerate(paths_json(report_of(comparison))):
         method = str(path["method"])
         first = [summaries[k], *summaries[:k], *summaries[k + 1 :]]
@@ -332,6 +338,9 @@ def _measured(job: Job, move: Move, comparison: Comparison) -> dict[str, dict[st
             "reason": None,
             "saving_pct": saving_pct(first, late),
             "copper_saving_pct": saving_pct(first, late, copper=True),
+            "slowed_saving_pct": saving_pct(first, late, baseline=SLOWED),
+            "slowed_copper_saving_pct": saving_pct(first, late, copper=True, baseline=SLOWED),
+            "line_saving_pct": saving_pct(first, late, baseline=line),
         }
     return rows
 

@@ -57,6 +57,10 @@ def atlas_summary(
             "energy_j": _quantiles([float(r["energy_j"]) for r in mine if r["status"] == "ok"]),
         }
         if method != BASELINE:
+            lines = [float(r["line_saving_pct"]) for r in mine if r.get("line_saving_pct") is not None]
+            entry["line_saving_pct"] = _quantiles(lines)  # against the cheaper straight line
+            entry["loses_line_share"] = sum(1 for v in lines if v < 0) / len(lines) if lines else None
+            entry["line_compared"] = len(lines)
             entry["saving_pct"] = _quantiles(values)
             entry["mean_saving_pct"] = float(np.mean(values)) if values else None
             entry["loses_share"] = sum(1 for v in values if v < 0) / len(values) if values else None
@@ -118,6 +122,22 @@ def render(doc: dict[str, Any]) -> list[str]:
             f"{m['method']:<11}{m['compared']:>9}"
             + "".join(f"{_pct(q.get(k)):>8}" for k in ("min", "q1", "median", "q3", "max"))
             + f"{loses:>7}{gap_text:>28}"
+        )
+    lines += [
+        "the same against the cheaper straight line of each move: linear, or linear slowed uniformly to "
+        "the deadline",
+        f"{'method':<11}{'compared':>9}{'min':>8}{'q1':>8}{'median':>8}{'q3':>8}{'max':>8}{'loses':>7}",
+    ]
+    for m in doc["methods"]:
+        if m["method"] == doc["baseline"]:
+            continue
+        q = m.get("line_saving_pct") or {}
+        share = m.get("loses_line_share")
+        loses = "—" if share is None else f"{share:.1%}"
+        lines.append(
+            f"{m['method']:<11}{m.get('line_compared', 0):>9}"
+            + "".join(f"{_pct(q.get(k)):>8}" for k in ("min", "q1", "median", "q3", "max"))
+            + f"{loses:>7}"
         )
     for m in doc["methods"]:
         why = [

@@ -43,7 +43,7 @@ from host.errors import AtlasError
 
 __all__ = ["FORMAT", "MANIFEST", "SCHEMA", "Store", "read_table"]
 
-FORMAT = "armsim-atlas/1"
+FORMAT = "armsim-atlas/2"  # 2: the slowed straight line's row and the savings against it
 MANIFEST = "_manifest.json"
 COMPARED = ("format", "robot_digest", "settings", "moves")  # what a resume must bring unchanged
 
@@ -78,6 +78,11 @@ SCHEMA = pa.schema(
         ("late", pa.bool_()),
         ("saving_pct", pa.float64()),  # supply energy saved against linear over the shared window
         ("copper_saving_pct", pa.float64()),
+        # against the straight line slowed to the deadline (None where the deadline is linear's)
+        ("slowed_saving_pct", pa.float64()),
+        ("slowed_copper_saving_pct", pa.float64()),
+        # against the cheaper of the two straight lines measured (host.baselines.honest_baseline)
+        ("line_saving_pct", pa.float64()),
         ("code_version", pa.string()),
         ("robot_digest", pa.string()),
     ]
