@@ -837,6 +837,12 @@ def quiet(*ticks: int) -> Script:
 
 
 SCENARIOS: dict[str, Script] = {
+    # no session, no commands: refused, the drive as it is; then a Hello lets the same command run
+    "commands-before-any-hello": [
+        (0, [Command(CommandCode.ENABLE, 1), Command(CommandCode.CLEAR_FAULT, 2)]),
+        (1, [Hello(PROTOCOL_VERSION, SCHEMA_FINGERPRINT, 7), Command(CommandCode.ENABLE, 3)]),
+        (2, []),
+    ],
     # the busy refusal: another session's Hellos are answered but are no sign of the open one's host
     "busy-hellos-are-no-sign-of-life": [(0, OPEN)]
     + [(t, [Hello(PROTOCOL_VERSION, SCHEMA_FINGERPRINT, 8)]) for t in range(20, 1300, 20)],

@@ -1151,6 +1151,9 @@ static void on_hello(proto_session *s, const proto_hello *hello) {
 
 static uint8_t on_command(proto_session *s, uint8_t code) {
     uint8_t status = PROTO_CMD_OK;
+    if (!s->has_session) { /* no host has said Hello: nobody may drive the arm */
+        return PROTO_CMD_REFUSED;
+    }
     if (code == PROTO_ENABLE) {
         if (s->faults != 0u) {
             status = PROTO_CMD_REFUSED; /* and the drive stays as it is */
