@@ -99,6 +99,7 @@ class Row:
     reference_start: str
     gap_j: float
     gap_points: float
+    model_gap_points: float  # the same in the host's model: the default's prediction less the reference's
     planner_s: float
     reference_s: float
     default_prediction_pct: float
@@ -243,7 +244,7 @@ def bench_move(
     start, goal = grid.index_of(start_deg, "start"), grid.index_of(goal_deg, "goal")
     line = np.radians(plan(costs, grid, start, goal, LINEAR, velocity_limit_rad_s=vmax).path_deg)
     linear_s = path_duration_s(line, velocity_limit=vmax, acceleration_limit=ACCELERATION_LIMIT)
-    deadline = None if factor == 1.0 else round(linear_s * factor, 3)
+    deadline = None if factor == 1.0 else math.ceil(round(linear_s * factor * 1000, 6)) / 1000
     experiment = Experiment(
         robot, grid, start, goal, [OPTIMAL, LINEAR], acceleration_limit=ACCELERATION_LIMIT,
         stream_rate=STREAM_RATE, deadline_s=deadline,
@@ -294,7 +295,8 @@ def bench_move(
         measured[SLOWED].energy_j if SLOWED in measured else None,
         opt.energy_j, predicted[OPTIMAL], default.optimal.chosen, ref.energy_j, ref_predicted, model_j,
         from_name,
-        opt.energy_j - ref.energy_j, 100 * (opt.energy_j - ref.energy_j) / lin.energy_j, planner_s, solve_s,
+        opt.energy_j - ref.energy_j, 100 * (opt.energy_j - ref.energy_j) / lin.energy_j,
+        100 * (predicted[OPTIMAL] - ref_predicted) / predicted[LINEAR], planner_s, solve_s,
         100 * (predicted[OPTIMAL] / opt.energy_j - 1), 100 * (ref_predicted / ref.energy_j - 1), followed,
     )  # fmt: skip
 
@@ -329,25 +331,27 @@ def main() -> None:
     )
     print(
         "| # | move | deadline, window | linear | linear slowed | default (chosen) | reference (from) "
-        "| gap | planner | reference solves | prediction: default, reference |"
+        "| gap on the rig | in the model | planner | reference solves | prediction: default, reference |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for k, r in zip(chosen, rows, strict=True):
         slowed = "—" if r.slowed_j is None else f"{r.slowed_j:.4f}"
         print(
             f"| {k} | ({r.start[0]:g}°,{r.start[1]:g}°)→({r.goal[0]:g}°,{r.goal[1]:g}°) {r.what} "
             f"| {r.deadline_s:.3f} s, {r.window_s:.2f} s | {r.linear_j:.4f} | {slowed} "
             f"| {r.default_j:.4f} ({r.default_chosen}) | {r.reference_j:.4f} ({r.reference_start}) "
-            f"| {r.gap_j * 1e3:+.1f} mJ, {r.gap_points:+.2f} pt | {r.planner_s:.2f} s "
-            f"| {r.reference_s:.1f} s "
+            f"| {r.gap_j * 1e3:+.1f} mJ, {r.gap_points:+.2f} pt | {r.model_gap_points:+.2f} pt "
+            f"| {r.planner_s:.2f} s | {r.reference_s:.1f} s "
             f"| {r.default_prediction_pct:+.2f}%, {r.reference_prediction_pct:+.2f}% |"
         )
     gaps = [r.gap_points for r in rows]
+    valid = [r.gap_points for r in rows if abs(r.reference_prediction_pct) <= 3.0]
     planner = [r.planner_s for r in rows]
     print()
     print(
         f"gap, points of saving: median {statistics.median(gaps):+.2f}, max {max(gaps):+.2f}; "
-        f"within 0.5: {sum(g <= 0.5 for g in gaps)} of {len(gaps)}"
+        f"within 0.5: {sum(g <= 0.5 for g in gaps)} of {len(gaps)}; where the rig measured the reference "
+        f"within 3% of its prediction ({len(valid)} moves): max {max(valid, default=math.nan):+.2f}"
     )
     print(f"planner: median {statistics.median(planner):.2f} s, max {max(planner):.2f} s")
     worst = max(abs(x) for r in rows for x in (r.default_prediction_pct, r.reference_prediction_pct))

@@ -22,6 +22,7 @@ a window shared by every motion compared (the deadline plus the hold, in whole a
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import time
@@ -53,6 +54,9 @@ HOLD = "hold"  # ``chosen`` where start and goal are the same pose: no motion, t
 PLANNED_SPREAD = 0.03  # candidates costing more than this above the cheapest, as planned, are not timed
 ROUNDING = 0.75  # candidates are rounded by from_path for this fraction of the acceleration limit
 ROUNDINGS = (1.0, 0.55)  # the refinement's other roundings
+BENT = "bent"  # in ``chosen``: the path bent by the joint refinement (:func:`_bend`)
+BEND_STEPS_DEG = (24.0, 8.0, 3.0)  # the pattern search's steps of each offset's amplitude
+BEND_BUDGET = 40  # coarse timings the bending may spend
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -122,6 +126,12 @@ class OptimalMotion:
         if self.holds_still:
             return "none: start and goal are the same pose"
         names, _, shaped = self.chosen.partition(", ")
+        if shaped == BENT or shaped.endswith(" and " + BENT):
+            unbent = names + ("" if shaped == BENT else ", " + shaped.removesuffix(" and " + BENT))
+            return (
+                dataclasses.replace(self, chosen=unbent).chosen_text
+                + "; the path then bent where the timing finds it pays (path and timing refined together)"
+            )
         first, *same = names.split(" = ")
         finds = "finds" if len(same) == 1 else "find"
         text = f"the {first} path" + (f" ({', '.join(same)} {finds} the same)" if same else "")
@@ -406,14 +416,14 @@ def optimal_motion(
     best = ranked[0]
     t0 = clock()
     final = best
+
+    def screen(candidate: np.ndarray) -> float:
+        try:
+            return timed(candidate, SCREEN_STATIONS, 1).energy.supply_j
+        except (TrajectoryError, PlanningError):
+            return math.inf
+
     if refine and best is not linear:
-
-        def screen(candidate: np.ndarray) -> float:
-            try:
-                return timed(candidate, SCREEN_STATIONS, 1).energy.supply_j
-            except (TrajectoryError, PlanningError):
-                return math.inf
-
         refined = _refine(robot, best, acceleration_limit, screen)
         if refined is not None:
             final = _Trace(
@@ -422,6 +432,15 @@ def optimal_motion(
             final.screened = timed(final.trace, SCREEN_STATIONS, 1)
             traces.append(final)
     timings["refine"] = (clock() - t0) * 1e3
+    t0 = clock()
+    if refine and final.screened is not None:  # the path itself, bent where the timing says it pays
+        bent = _bend(robot, final.trace, final.screened.energy.supply_j, screen)
+        if bent is not None:
+            shaped = final.name + (" and " if ", " in final.name else ", ") + BENT
+            final = _Trace(shaped, final.path_deg, bent, None)
+            final.screened = timed(final.trace, SCREEN_STATIONS, 1)
+            traces.append(final)
+    timings["bend"] = (clock() - t0) * 1e3
     t0 = clock()
     rounds = 3 if hold_copper > 0 else 2
     result: TimeScaling | None = None
@@ -527,6 +546,51 @@ def _summary(robot: Robot, t: _Trace, window: float, deadline: float) -> Candida
         t.timed.energy.supply_j if t.timed else None,
         t.note,
     )
+
+
+def _bend(
+    robot: Robot, trace: np.ndarray, record: float, screen: Callable[[np.ndarray], float]
+) -> np.ndarray | None:
+    """``trace`` (the chosen candidate's, (n, 2) rad) bent by smooth offsets that vanish at both
+    ends — ``Σ c_jk · sin(kπσ)`` on joint j, k = 1, 2, σ the trace's arc length from 0 to 1 — found
+    by a pattern search on the coarse timing's energy (``screen``) from ``record``, in steps of
+    :data:`BEND_STEPS_DEG`, at most :data:`BEND_BUDGET` timings: the grid's paths stop where their
+    graph does (an elbow that would pay to dip further than any grid path goes, issue 19); the
+    timing and the path are then refined together. Returns the best bent trace inside the joint
+    limits, or ``None`` if none spends less."""
+    steps = np.linalg.norm(np.diff(trace, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(steps)])
+    if arc[-1] <= 0:
+        return None
+    sigma = arc / arc[-1]
+    basis = [(j, np.sin(k * np.pi * sigma)) for j in (0, 1) for k in (1, 2)]
+    coeffs = np.zeros(len(basis))
+
+    def bent(c: np.ndarray) -> np.ndarray:
+        out = trace.copy()
+        for (j, shape), ck in zip(basis, c, strict=True):
+            out[:, j] += ck * shape
+        return out
+
+    best = record
+    spent = 0
+    for step in np.radians(BEND_STEPS_DEG):
+        moved = True
+        while moved and spent < BEND_BUDGET:
+            moved = False
+            for i in range(len(basis)):
+                for sign in (1.0, -1.0):
+                    trial = coeffs.copy()
+                    trial[i] += sign * step
+                    candidate = bent(trial)
+                    if not _inside(robot, candidate) or spent >= BEND_BUDGET:
+                        continue
+                    spent += 1
+                    energy = screen(candidate)
+                    if energy < best * (1 - 1e-4):  # beyond the coarse timing's noise
+                        best, coeffs, moved = energy, trial, True
+                        break
+    return None if not np.any(coeffs) else bent(coeffs)
 
 
 def _refine(
