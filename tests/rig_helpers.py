@@ -17,7 +17,7 @@ from protocol.robot import Robot
 from protocol.session import HostClient
 from protocol.transport import CanTransport, SerialTransport
 from protocol.transport.base import Transport
-from protocol.transport.pty import PtyPort
+from protocol.transport.socketpair import socket_pair
 
 _channels = itertools.count()
 
@@ -44,7 +44,8 @@ def smoothed_trajectory(
 @dataclass
 class Bench:
     """A rig and a host in lockstep over a real link: ``link`` "can" (a python-can virtual bus of its
-    own, on :attr:`channel`) or "serial" (the serial framing over a pty pair)."""
+    own, on :attr:`channel`) or "serial" (the serial framing over a socket pair: in lockstep the
+    device reads every byte at the tick it was written, which a pty does not promise)."""
 
     robot: Robot
     config: RigConfig = field(default_factory=RigConfig)
@@ -58,9 +59,9 @@ class Bench:
             self.device_link = CanTransport.open(channel=self.channel)
             self.host_link = CanTransport.open(channel=self.channel)
         else:
-            port = PtyPort()
-            self.device_link = SerialTransport(port)
-            self.host_link = SerialTransport.open(url=port.slave_path)
+            device_end, host_end = socket_pair()
+            self.device_link = SerialTransport(device_end)
+            self.host_link = SerialTransport(host_end)
         self.rig = Rig(self.robot, self.device_link, self.config)
         self.clock = ManualClock()
         self.host = HostClient(

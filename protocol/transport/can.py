@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import time
+from collections.abc import Iterable
 from typing import Any
 
 import can
@@ -111,15 +112,62 @@ class CanTransport(Transport):
 
     def _send_raw(self, message: Message) -> None:
         self._tag = (self._tag + 1) & 3
+        for arbitration_id, data in to_frames(message, self.node_id, self.seed, self._tag):
+            self._send_frame(arbitration_id, data)
+
+    def send_frames(self, frames: Iterable[tuple[int, bytes]]) -> None:
+        """Put frames on the bus, in order, that the sender mapped itself (the C firmware's), as
+        :meth:`send` puts its frames. Raises :class:`TransportClosedError` if the bus fails."""
+        with self._send_lock:
+            if self._closed:
+                raise TransportClosedError("transport is closed")
+            send, listener, message = self.bus.send, self.listener, can.Message
+            try:
+                for arbitration_id, data in frames:
+                    frame = message(
+                        arbitration_id=arbitration_id, data=data, is_extended_id=False, check=True
+                    )
+                    send(frame)
+                    self.sent += 1
+                    if listener is not None:  # logged as a Tx frame, stamped as received ones are
+                        frame.timestamp, frame.is_rx = time.time(), False
+                        listener(frame)
+            except can.CanError as exc:
+                raise TransportClosedError(f"CAN send failed: {exc}") from exc
+            except Exception as exc:  # a backend's own failure on what it was given or its port's state
+                raise TransportClosedError(f"CAN send failed in the bus backend: {_text(exc)}") from exc
+
+    def read_frames(self, most: int) -> list[can.Message]:
+        """Up to ``most`` frames the bus has waiting, without waiting: the one look a tick of a
+        device that reassembles its frames itself. Raises :class:`TransportClosedError` (or
+        :class:`TransportError` for a backend's own failure) as :meth:`recv` does."""
+        if self._closed:
+            raise TransportClosedError("transport is closed")
+        out: list[can.Message] = []
+        recv, listener = self.bus.recv, self.listener
         try:
-            for arbitration_id, data in to_frames(message, self.node_id, self.seed, self._tag):
-                frame = can.Message(
-                    arbitration_id=arbitration_id, data=data, is_extended_id=False, check=True
-                )
-                self.bus.send(frame)
-                if self.listener is not None:  # logged as a Tx frame, stamped as received ones are
-                    frame.timestamp, frame.is_rx = time.time(), False
-                    self.listener(frame)
+            for _ in range(most):
+                frame = recv(0)
+                if frame is None:
+                    break
+                if listener is not None:
+                    if not frame.timestamp:
+                        frame.timestamp = time.time()
+                    listener(frame)
+                out.append(frame)
+        except can.CanError as exc:
+            raise _receive_failed(exc, self.where) from exc
+        except Exception as exc:
+            raise _backend_failed(exc) from exc
+        return out
+
+    def _send_frame(self, arbitration_id: int, data: bytes) -> None:
+        try:
+            frame = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, check=True)
+            self.bus.send(frame)
+            if self.listener is not None:  # logged as a Tx frame, stamped as received ones are
+                frame.timestamp, frame.is_rx = time.time(), False
+                self.listener(frame)
         except can.CanError as exc:
             raise TransportClosedError(f"CAN send failed: {exc}") from exc
         except Exception as exc:  # a backend's own failure on what it was given or its port's state

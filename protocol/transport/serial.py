@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Iterable
 from typing import Any, Protocol
 
 import serial
@@ -75,6 +76,7 @@ class SerialTransport(Transport):
         self.last_error: DecodeError | None = None
         self._log_tag = 0
         self._ring = bytearray()  # with a budget: bytes received and not yet parsed
+        self._log_deframer = Deframer(self.seed)  # log_received's: what a device parsed itself
         self._rx_dropped = 0
 
     @classmethod
@@ -118,14 +120,55 @@ class SerialTransport(Transport):
         if self.listener is not None:
             self._log(message, self.node_id, received=False)
 
+    def read_waiting(self) -> bytes:
+        """What the port has waiting (at most :data:`MAX_READ` bytes), without waiting: the one look
+        a tick of a device that frames and parses its bytes itself (the C firmware's). Raises
+        :class:`TransportClosedError` if the port fails."""
+        if self._closed:
+            raise TransportClosedError("transport is closed")
+        try:
+            waiting = self.port.in_waiting
+            if not waiting:
+                return b""
+            self.port.timeout = 0
+            return self.port.read(min(waiting, MAX_READ))
+        except (serial.SerialException, OSError) as exc:
+            raise TransportClosedError(f"serial read failed: {exc}") from exc
+
+    def write_frames(self, frames: Iterable[bytes]) -> None:
+        """Write frames (delimiters included) that the sender encoded itself, one ``write`` each as
+        :meth:`send` writes its frames (a listener gets their messages as :meth:`send` logs them).
+        Raises :class:`TransportClosedError` if the port fails."""
+        with self._send_lock:
+            if self._closed:
+                raise TransportClosedError("transport is closed")
+            write = self.port.write
+            for frame in frames:
+                try:
+                    write(frame)
+                except (serial.SerialException, OSError) as exc:
+                    raise TransportClosedError(f"serial write failed: {exc}") from exc
+                self.sent += 1
+                if self.listener is not None:
+                    for decoded in Deframer(self.seed).feed(frame):
+                        self._log(decode(decoded.msg_id, decoded.payload), decoded.node_id, received=False)
+
+    def log_received(self, frame_bytes: bytes) -> None:
+        """Hand a listener the messages of bytes that a device parsed itself (see :meth:`write_frames`)."""
+        if self.listener is not None:
+            for frame in self._log_deframer.feed(frame_bytes):
+                try:
+                    message = decode(frame.msg_id, frame.payload)
+                except DecodeError:
+                    continue
+                self._log(message, frame.node_id, received=True)
+
     def _read_budgeted(self, budget: ReceiveBudget) -> bytes:
         """One look: what the port has waiting into the bounded buffer (the rest dropped and
         counted), and at most ``per_tick`` bytes out of it."""
         ring = self._ring
-        waiting = self.port.in_waiting
-        if waiting:
-            self.port.timeout = 0
-            data = self.port.read(min(waiting, MAX_READ))
+        data = self.read_waiting()
+        if data:
             room = budget.capacity - len(ring)
             if len(data) > room:
                 self._rx_dropped += len(data) - room
@@ -137,11 +180,7 @@ class SerialTransport(Transport):
 
     def _recv_raw(self, timeout: float) -> list[Message]:
         if self.budget is not None:
-            try:
-                data = self._read_budgeted(self.budget)
-            except (serial.SerialException, OSError) as exc:
-                raise TransportClosedError(f"serial read failed: {exc}") from exc
-            return self._parse(data)
+            return self._parse(self._read_budgeted(self.budget))
         try:
             waiting = self.port.in_waiting
             if not waiting:
