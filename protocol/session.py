@@ -22,6 +22,7 @@ client's clock is a constructor parameter (``time.monotonic`` by default).
 
 from __future__ import annotations
 
+import enum
 import secrets
 import threading
 import time
@@ -69,7 +70,8 @@ from protocol.messages import (
 from protocol.transport.base import Transport
 
 __all__ = [
-    "DeviceConfig", "DeviceEndpoint", "HostClient", "Validator", "announced_joints", "seq_diff", "tick_lead",
+    "DeviceConfig", "DeviceEndpoint", "DeviceEvent", "HostClient", "Validator", "announced_joints",
+    "event_text", "seq_diff", "tick_lead",
 ]  # fmt: skip
 
 SEQ_MOD = 1 << 16
@@ -79,6 +81,39 @@ allows, its heartbeat): a device that sends faster than the host reads must not 
 SETPOINT_FAULTS = frozenset(
     {FaultCode.FIFO_OVERFLOW, FaultCode.POSITION_LIMIT, FaultCode.VELOCITY_LIMIT, FaultCode.BAD_SETPOINT}
 )
+
+
+class DeviceEvent(enum.IntEnum):
+    """What the device's readable log records (:attr:`DeviceEndpoint.events`), with its values ``a``
+    and ``b``; the C firmware's ``proto_event`` numbers them alike."""
+
+    RAN_DRY = 1  # a: the last setpoint's seq
+    FAULT = 2  # a: the fault code latched
+    HELLO_BUSY = 3  # a: the refused Hello's session; b: the open session | its state << 16
+    SESSION_OPENED = 4  # a: the session
+    HELLO_REFUSED = 5  # a: the Hello's schema fingerprint
+    FAULTS_CLEARED = 6
+    STOPPED = 7  # a: the setpoints dropped
+
+
+def event_text(kind: DeviceEvent, tick: int, a: int = 0, b: int = 0) -> str:
+    """The log line of an event at ``tick``: ``"tick 1200: session 7 opened"``."""
+    if kind is DeviceEvent.RAN_DRY:
+        what = f"stream ran dry after setpoint {a}: holding"
+    elif kind is DeviceEvent.FAULT:
+        code = FaultCode(a)
+        what = f"fault {code.name}: {FAULT_TEXT[code]}"
+    elif kind is DeviceEvent.HELLO_BUSY:
+        what = f"hello of session {a} refused: session {b & 0xFFFF} is {DeviceState(b >> 16).name}"
+    elif kind is DeviceEvent.SESSION_OPENED:
+        what = f"session {a} opened"
+    elif kind is DeviceEvent.HELLO_REFUSED:
+        what = f"hello refused: schema 0x{a:08x}"
+    elif kind is DeviceEvent.FAULTS_CLEARED:
+        what = "faults cleared"
+    else:
+        what = f"stop: holding, {a} setpoints dropped"
+    return f"tick {tick}: {what}"
 
 
 def tick_lead(target: int, tick: int) -> int:
@@ -242,7 +277,7 @@ class DeviceEndpoint:
             last = due[-1]
             self.state = DeviceState.HOLDING
             self.streams_ran_dry += 1
-            self.events.append(f"tick {tick}: stream ran dry after setpoint {last.seq}: holding")
+            self.events.append(event_text(DeviceEvent.RAN_DRY, tick, last.seq))
             if self.on_end is not None:
                 self.on_end(last)
             self.transport.send(StreamEnd(tick & 0xFFFFFFFF, last.seq, self.applied & 0xFFFF))
@@ -287,7 +322,7 @@ class DeviceEndpoint:
         self._clear()
         if first:
             self._details[code] = detail & 0xFFFF
-            self.events.append(f"tick {self.tick}: fault {code.name}: {FAULT_TEXT[code]}")
+            self.events.append(event_text(DeviceEvent.FAULT, self.tick, code))
             self.transport.send(FaultReport(self.tick & 0xFFFFFFFF, code, 1, detail & 0xFFFF))
 
     @property
@@ -331,10 +366,9 @@ class DeviceEndpoint:
         compatible = hello.protocol_version == PROTOCOL_VERSION and hello.schema_fingerprint == fingerprint
         busy = compatible and self._busy_for(hello.session)
         if busy:  # one host at a time: answered with the open session's number, nothing changes
-            self.events.append(
-                f"tick {self.tick}: hello of session {hello.session} refused: session {self.session} "
-                f"is {self.state.name}"
-            )
+            assert self.session is not None
+            busy_with = self.session | self.state << 16
+            self.events.append(event_text(DeviceEvent.HELLO_BUSY, self.tick, hello.session, busy_with))
         elif compatible and hello.session != self.session:  # a repeated Hello only gets its answer again
             if self.state is DeviceState.STREAMING:
                 self.state = DeviceState.HOLDING
@@ -342,9 +376,9 @@ class DeviceEndpoint:
             self._reset_stream()
             self.session = hello.session
             self._last_command = None
-            self.events.append(f"tick {self.tick}: session {hello.session} opened")
+            self.events.append(event_text(DeviceEvent.SESSION_OPENED, self.tick, hello.session))
         elif not compatible:
-            self.events.append(f"tick {self.tick}: hello refused: schema 0x{hello.schema_fingerprint:08x}")
+            self.events.append(event_text(DeviceEvent.HELLO_REFUSED, self.tick, hello.schema_fingerprint))
         answered = self.session if busy and self.session is not None else hello.session
         self.transport.send(
             DeviceInfo(
@@ -389,13 +423,13 @@ class DeviceEndpoint:
             for c in cleared.codes():
                 self.transport.send(FaultReport(self.tick & 0xFFFFFFFF, c, 0, 0))
             if cleared:
-                self.events.append(f"tick {self.tick}: faults cleared")
+                self.events.append(event_text(DeviceEvent.FAULTS_CLEARED, self.tick))
             self._clear()
             self._fence()
         elif code is CommandCode.STOP:
             if self.state is DeviceState.STREAMING:
                 self.state = DeviceState.HOLDING
-                self.events.append(f"tick {self.tick}: stop: holding, {len(self.fifo)} setpoints dropped")
+                self.events.append(event_text(DeviceEvent.STOPPED, self.tick, len(self.fifo)))
             self._clear()
             self._fence()
             self._ack_due = True

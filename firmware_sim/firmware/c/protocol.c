@@ -948,6 +948,12 @@ void proto_joint_info_unbounded(uint8_t joints, proto_joint_info *out) {
     *out = *info;
 }
 
+static void event(proto_session *s, uint8_t kind, uint32_t a, uint32_t b) {
+    if (s->hooks.event != NULL) {
+        s->hooks.event(s->hooks.context, kind, a, b);
+    }
+}
+
 static void send(proto_session *s, const proto_message *m) {
     s->hooks.send(s->hooks.context, m);
 }
@@ -1073,6 +1079,7 @@ proto_status proto_session_latch(proto_session *s, uint8_t code, uint16_t detail
     clear_fifo(s);
     if (first) {
         s->details[code] = detail;
+        event(s, PROTO_EVENT_FAULT, code, 0u);
         send_fault_report(s, code, 1u, detail);
     }
     return PROTO_OK;
@@ -1109,7 +1116,9 @@ static void on_hello(proto_session *s, const proto_hello *hello) {
     const bool compatible = hello->protocol_version == PROTO_VERSION &&
                             hello->schema_fingerprint == PROTO_SCHEMA_FINGERPRINT;
     const bool busy = compatible && busy_for(s, hello->session);
-    if (!busy && compatible && (!s->has_session || hello->session != s->session)) {
+    if (busy) { /* one host at a time: answered with the open session's number, nothing changes */
+        event(s, PROTO_EVENT_HELLO_BUSY, hello->session, (uint32_t)s->session | (uint32_t)s->state << 16);
+    } else if (compatible && (!s->has_session || hello->session != s->session)) {
         if (s->state == PROTO_STREAMING) {
             s->state = PROTO_HOLDING;
         }
@@ -1118,6 +1127,9 @@ static void on_hello(proto_session *s, const proto_hello *hello) {
         s->has_session = true;
         s->session = hello->session;
         s->has_last_command = false;
+        event(s, PROTO_EVENT_SESSION_OPENED, hello->session, 0u);
+    } else if (!compatible) {
+        event(s, PROTO_EVENT_HELLO_REFUSED, hello->schema_fingerprint, 0u);
     } /* a repeated Hello only gets its answer again */
     proto_message m;
     m.id = PROTO_DEVICE_INFO;
@@ -1180,11 +1192,13 @@ static uint8_t on_command(proto_session *s, uint8_t code) {
                 send_fault_report(s, c, 0u, 0u);
             }
         }
+        event(s, PROTO_EVENT_FAULTS_CLEARED, 0u, 0u);
         clear_fifo(s);
         fence(s);
     } else if (code == PROTO_STOP) {
         if (s->state == PROTO_STREAMING) {
             s->state = PROTO_HOLDING;
+            event(s, PROTO_EVENT_STOPPED, s->fifo_count, 0u);
         }
         clear_fifo(s);
         fence(s);
@@ -1414,6 +1428,7 @@ size_t proto_session_take_due(proto_session *s, uint32_t tick, proto_setpoint *d
         s->fifo_head = 0u;
         s->state = PROTO_HOLDING;
         s->streams_ran_dry++;
+        event(s, PROTO_EVENT_RAN_DRY, last.seq, 0u);
         if (s->hooks.on_end != NULL) {
             s->hooks.on_end(s->hooks.context, &last);
         }

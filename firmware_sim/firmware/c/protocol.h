@@ -444,7 +444,21 @@ typedef struct proto_session_hooks {
     void (*on_end)(void *context, const proto_setpoint *last);
     void (*reference)(void *context, int32_t position[PROTO_MAX_JOINTS]);
     uint8_t (*validate)(void *context, const proto_setpoint *sp);
+    /* `event` (may be NULL) is told what the reference writes to its readable log (DeviceEndpoint's
+       events, protocol.session.DeviceEvent): the kind, at the session's tick, with its values. */
+    void (*event)(void *context, uint8_t kind, uint32_t a, uint32_t b);
 } proto_session_hooks;
+
+/* The kinds of event (protocol.session.DeviceEvent) and their values a, b. */
+enum proto_event {
+    PROTO_EVENT_RAN_DRY = 1,        /* a: the last setpoint's seq */
+    PROTO_EVENT_FAULT = 2,          /* a: the fault code latched */
+    PROTO_EVENT_HELLO_BUSY = 3,     /* a: the refused Hello's session, b: the open one | its state << 16 */
+    PROTO_EVENT_SESSION_OPENED = 4, /* a: the session */
+    PROTO_EVENT_HELLO_REFUSED = 5,  /* a: the Hello's schema fingerprint */
+    PROTO_EVENT_FAULTS_CLEARED = 6,
+    PROTO_EVENT_STOPPED = 7 /* a: the setpoints dropped */
+};
 
 /* The device's side of the session, driven by the firmware's ticks: each tick the firmware calls
    proto_session_service (or its three parts) with what it received, then proto_session_take_due.
