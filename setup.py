@@ -48,7 +48,7 @@ EXTENSIONS = [
     Extension("host.planning._gridsearch", sources=["host/planning/_gridsearch.c"], optional=True),
     Extension("firmware_sim._hardware", sources=["firmware_sim/_hardware.c"], optional=True),
     *firmware("firmware_sim.firmware._control", "control.c", "py_control.c"),
-    *firmware("firmware_sim.firmware._protocol", "protocol.c", "py_protocol.c"),
+    *firmware("firmware_sim.firmware._protocol", "protocol.c", "control.c", "device.c", "py_protocol.c"),
 ]
 
 setup(ext_modules=[] if NO_EXTENSIONS else EXTENSIONS, cmdclass={"build_ext": BuildExt})

@@ -39,8 +39,10 @@ from dataclasses import dataclass, field
 
 from firmware_sim.analyzer import AnalyzerConfig, PowerAnalyzer, Reading
 from firmware_sim.errors import SimConfigError
+from firmware_sim.firmware import native_protocol
 from firmware_sim.firmware.constants import FirmwareConstants, build_constants
 from firmware_sim.firmware.controller import QUEUE_CAPACITY, FixedSetpoint
+from firmware_sim.firmware.fixedpoint import round_shift
 from firmware_sim.firmware.native import (
     DEFAULT_FIRMWARE,
     FirmwareController,
@@ -48,6 +50,7 @@ from firmware_sim.firmware.native import (
     FirmwareReference,
     firmware,
 )
+from firmware_sim.firmware.native_protocol import NativeDevice
 from firmware_sim.hardware import Hardware
 from firmware_sim.motor import Motors
 from firmware_sim.plant import ArmParameters, ArmPlant
@@ -55,6 +58,10 @@ from firmware_sim.sensors import CurrentAdc, Encoders
 from protocol.limits import Limits
 from protocol.messages import (
     ANGLE,
+    CURRENT,
+    ENERGY,
+    POWER,
+    POWER_RANGE,
     TORQUE,
     VELOCITY,
     AnalyzerFlags,
@@ -69,6 +76,8 @@ from protocol.messages import (
 from protocol.robot import Actuator, Robot
 from protocol.session import DeviceConfig, DeviceEndpoint, tick_lead
 from protocol.transport.base import Transport
+from protocol.transport.can import CanTransport
+from protocol.transport.serial import SerialTransport
 
 __all__ = [
     "LOOP_LATENCY_TICKS",
@@ -164,19 +173,9 @@ class Rig:
             )
         self._direct: deque[FixedSetpoint] = deque()  # setpoints of command(), not yet in the reference
         self.limits: Limits = self.k.limits
-        self.endpoint = (
-            DeviceEndpoint(
-                transport,
-                cfg.device,
-                on_accept=self._accept,
-                on_clear=self._hold,
-                joint_info=self.joint_info(),
-                on_end=self._end,
-                reference=self._reference_rad,
-            )
-            if transport is not None
-            else None
-        )
+        # Telemetry's current in wire counts: ADC count n is n · range / 2^(bits−1) A, in integers
+        self.adc_range_counts = max(1, round(a.current_adc_range_a * CURRENT.factor))
+        self.adc_shift = a.current_adc_bits - 1
         q0 = tuple(math.radians(d) for d in cfg.initial_deg)
         self.state = (q0[0], q0[1], q0[2], 0.0, 0.0, 0.0)
         self.tick = 0
@@ -185,6 +184,36 @@ class Rig:
         self.energy = Energy()
         self.controller.prime(self.encoders.read(self.state[:3]))
         self._start_at()
+        # The device: the C firmware's whole device (ISR, session, link, Telemetry) where it is built
+        # and the link is serial or CAN; else the ISR here with the Python endpoint and framing.
+        self.device: NativeDevice | None = None
+        self.endpoint: DeviceEndpoint | NativeDevice | None = None
+        if (
+            transport is not None
+            and fw.name == "c"
+            and native_protocol.AVAILABLE
+            and isinstance(transport, SerialTransport | CanTransport)
+        ):
+            self.device = self.endpoint = NativeDevice(
+                transport,
+                cfg.device,
+                self.controller,
+                self.reference,
+                joint_info=self.joint_info(),
+                telemetry_ticks=cfg.telemetry_ticks,
+                adc_range_counts=self.adc_range_counts,
+                adc_shift=self.adc_shift,
+            )
+        elif transport is not None:
+            self.endpoint = DeviceEndpoint(
+                transport,
+                cfg.device,
+                on_accept=self._accept,
+                on_clear=self._hold,
+                joint_info=self.joint_info(),
+                on_end=self._end,
+                reference=self._reference_rad,
+            )
         self.enabled = False
         self._saturated = 0  # bit j: joint j saturated in a tick since the last telemetry
         self._state_seen = DeviceState.DISABLED
@@ -196,6 +225,9 @@ class Rig:
 
     def step(self) -> None:
         """One control period: ISR, hardware, main loop."""
+        if self.device is not None:
+            self._step_device(self.device)
+            return
         tick = self.tick
         counts = self.encoders.read(self.state[:3])
         active = (self.endpoint is None or self.endpoint.state is not DeviceState.DISABLED) and self.enabled
@@ -212,6 +244,22 @@ class Rig:
         self.duty_latched = tuple(self.motors.clamp(d / 32768) for d in duty_q15)  # type: ignore[assignment]
         if self.endpoint is not None:
             self._main_loop(tick)
+        self.tick = tick + 1
+
+    def _step_device(self, device: NativeDevice) -> None:
+        """One control period of the C device: its ISR, the hardware, its main loop."""
+        tick = self.tick
+        counts = self.encoders.read(self.state[:3])
+        duty_q15 = device.isr(counts)
+        if self.log_digest:
+            self._digest.update(
+                struct.pack("<I3i3i3i", tick & 0xFFFFFFFF, *counts, *duty_q15, *self.controller.torque)
+            )
+        self._hardware()  # outputs on or braked as the last main loop left the drive
+        self.duty_latched = tuple(self.motors.clamp(d / 32768) for d in duty_q15)  # type: ignore[assignment]
+        adc = self._adc() if tick % self.config.telemetry_ticks == 0 else None
+        device.main_loop(adc)
+        self.enabled = device.enabled
         self.tick = tick + 1
 
     def run(self, ticks: int) -> None:
@@ -249,7 +297,7 @@ class Rig:
 
     def _main_loop(self, tick: int) -> None:
         ep = self.endpoint
-        assert ep is not None
+        assert isinstance(ep, DeviceEndpoint)
         ep.service(tick)
         state = ep.state
         if state is not self._state_seen:
@@ -271,21 +319,37 @@ class Rig:
         (what it controls with), the ADC's currents, the last analyzer reading's power, and the
         joints that saturated since the last one sent."""
         c = self.controller
-        amps = self.adc.read(self.motors.sample(self.duty_latched, self.state[3:]).current)
         reading = self.last_reading
         return Telemetry(
             self.tick & 0xFFFFFFFF,
             reading.power_w if reading else math.nan,
             self._saturated,
             self.rx_dropped & 0xFFFF,
-            tuple(p / 2**28 for p in c.position),
+            tuple(p / 2**28 for p in c.position),  # exactly the wire counts it encodes to (see below)
             tuple(v / 2**16 for v in c.velocity),
-            tuple(n * self.adc.per_count for n in amps),
+            tuple(n / CURRENT.factor for n in self.current_counts(self._adc())),
         )
+
+    def _adc(self) -> list[int]:
+        """The current ADC's reading now (of the currents the bridge drives during this tick)."""
+        return self.adc.read(self.motors.sample(self.duty_latched, self.state[3:]).current)
+
+    def current_counts(self, adc: list[int]) -> list[int]:
+        """Telemetry's currents in wire counts (0.1 mA) of ADC counts, in integers as the firmware
+        has them: n · range / 2^(bits−1), rounded half to even and saturated to the field.
+
+        The Q28 positions and Q16 velocities go out as p / 2²⁸ and v / 2¹⁶: both are exact doubles,
+        and so are their products with the wire's 10⁶ and 10³ (under 53 bits), so the wire's encoder
+        rounds the exact quotient half to even, as the C device's integers do."""
+        lo, hi = CURRENT.raw_range
+        r, s = self.adc_range_counts, self.adc_shift
+        return [min(max(round_shift(n * r, s), lo), hi) for n in adc]
 
     @property
     def rx_dropped(self) -> int:
         """What the link's receive buffer has dropped since power-up (bytes or frames)."""
+        if self.device is not None:
+            return self.device.rx_dropped
         return self.endpoint.transport.rx_dropped if self.endpoint is not None else 0
 
     def _telemetry(self) -> None:
@@ -299,6 +363,14 @@ class Rig:
         flags = AnalyzerFlags.OVER_RANGE if reading.over_range else AnalyzerFlags.NONE
         if reading.auto_range:
             flags |= AnalyzerFlags.AUTO_RANGE
+        if self.device is not None:  # the instrument's reading in counts, as the wire carries it
+            self.device.analyzer(
+                POWER.encode(reading.power_w),
+                ENERGY.encode(reading.energy_j),
+                POWER_RANGE.encode(reading.power_range_w),
+                int(flags),
+            )
+            return
         self.endpoint.transport.send(
             AnalyzerReading(
                 self.tick & 0xFFFFFFFF, reading.power_w, reading.energy_j, reading.power_range_w, flags

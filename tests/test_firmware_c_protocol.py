@@ -936,37 +936,55 @@ def test_the_fuzz_cli_takes_native(capsys: pytest.CaptureFixture[str]) -> None:
 
 # --- the C on its own: freestanding for the board, and under the sanitizers ------------------------
 
-ALLOWED_INCLUDES = {'"protocol.h"', "<stdint.h>", "<stddef.h>", "<stdbool.h>", "<limits.h>"}
+ALLOWED_INCLUDES = {
+    '"protocol.h"', '"control.h"', '"device.h"', '"fw_fixed.h"', '"fw_sine_q30.h"',
+    "<stdint.h>", "<stddef.h>", "<stdbool.h>", "<limits.h>",
+}  # fmt: skip
 FLOAT_INSTRUCTION = re.compile(
     r"\tv(add|sub|mul|div|mla|mls|nmul|neg|abs|sqrt|fma|fms|cvt|cmp|mov|ldr|str|push|pop)"
 )
 
 
+@pytest.mark.parametrize("source", ["protocol", "device"])
 @pytest.mark.parametrize("level", ["-O2", "-Os"])
-def test_built_freestanding_for_the_cortex_m4(tmp_path: Path, level: str) -> None:
-    """protocol.c includes only freestanding headers, builds for the Cortex-M4F as the image does
-    (the Makefile's flags: -mgeneral-regs-only keeps 64-bit moves out of the FPU) with every warning
-    an error, calls nothing (no libc, no compiler runtime: the image links -nostdlib) and holds no
-    floating-point instruction."""
-    for source in ("protocol.c", "protocol.h"):
+def test_built_freestanding_for_the_cortex_m4(tmp_path: Path, level: str, source: str) -> None:
+    """protocol.c and device.c include only freestanding headers, build for the Cortex-M4F as the
+    image does (the Makefile's flags: -mgeneral-regs-only keeps 64-bit moves out of the FPU) with
+    every warning an error, and hold no floating-point instruction; protocol.c calls nothing (no
+    libc, no compiler runtime: the image links -nostdlib), device.c only the firmware's own."""
+    name = source
+    for source in (f"{name}.c", f"{name}.h"):
         includes = set(re.findall(r"^#include\s+(\S+)", (C_DIR / source).read_text(), re.M))
         assert includes <= ALLOWED_INCLUDES, f"{source} includes {includes - ALLOWED_INCLUDES}"
         assert not re.search(r"\b(float|double)\b", (C_DIR / source).read_text())
     gcc = shutil.which("arm-none-eabi-gcc")
     if gcc is None:
         pytest.skip("arm-none-eabi-gcc is not installed (Debian package gcc-arm-none-eabi)")
-    obj = tmp_path / "protocol.o"
-    subprocess.run(
-        [gcc, "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wconversion", "-Wshadow", "-Werror",
-         "-ffreestanding", "-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16",
-         "-mgeneral-regs-only", level,
-         "-c", str(C_DIR / "protocol.c"), "-o", str(obj)],
-        check=True, capture_output=True, text=True,
-    )  # fmt: skip
-    undefined = subprocess.run(
-        ["arm-none-eabi-nm", "-u", str(obj)], check=True, capture_output=True, text=True
-    ).stdout.split()
-    assert undefined == [], f"protocol.c calls what a freestanding build does not have: {undefined}"
+
+    def build(unit: str) -> Path:
+        obj = tmp_path / f"{unit}.o"
+        subprocess.run(
+            [gcc, "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wconversion", "-Wshadow", "-Werror",
+             "-ffreestanding", "-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16",
+             "-mgeneral-regs-only", level, f"-I{C_DIR}",
+             "-c", str(C_DIR / f"{unit}.c"), "-o", str(obj)],
+            check=True, capture_output=True, text=True,
+        )  # fmt: skip
+        return obj
+
+    def symbols(obj: Path, which: str) -> set[str]:
+        out = subprocess.run(
+            ["arm-none-eabi-nm", which, str(obj)], check=True, capture_output=True, text=True
+        )
+        return {line.split()[-1] for line in out.stdout.splitlines() if line.strip()}
+
+    obj = build(name)
+    firmware: set[str] = set()
+    if name == "device":  # the firmware's own units, and nothing else
+        for unit in ("protocol", "control"):
+            firmware |= symbols(build(unit), "--defined-only")
+    foreign = sorted(symbols(obj, "-u") - firmware)
+    assert foreign == [], f"{name}.c calls what a freestanding build does not have: {foreign}"
     disassembly = subprocess.run(
         ["arm-none-eabi-objdump", "-d", str(obj)], check=True, capture_output=True, text=True
     ).stdout
@@ -986,7 +1004,8 @@ def test_built_with_sanitizers_every_test_here_passes(tmp_path: Path) -> None:
     subprocess.run(
         [gcc, "-shared", "-fPIC", "-O1", "-g", "-std=c99", "-fsanitize=undefined,address",
          "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", f"-I{sysconfig.get_paths()['include']}",
-         f"-I{C_DIR}", str(C_DIR / "protocol.c"), str(C_DIR / "py_protocol.c"), "-o", str(module)],
+         f"-I{C_DIR}", *(str(C_DIR / s) for s in ("protocol.c", "control.c", "device.c", "py_protocol.c")),
+         "-o", str(module)],
         check=True, capture_output=True, text=True,
     )  # fmt: skip
     runner = (

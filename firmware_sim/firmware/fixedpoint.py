@@ -19,7 +19,7 @@ from firmware_sim.firmware.constants import sine_table
 
 __all__ = [
     "INT32_MAX", "INT32_MIN", "INT64_MAX", "SIN_ERROR_BOUND_Q30", "SIN_TABLE", "TABLE_BITS", "angle_to_turn",
-    "cos_q30", "div", "mul", "sat16", "sat32", "sin_q30", "wrap32", "wrap64",
+    "cos_q30", "div", "mul", "round_shift", "sat16", "sat32", "sin_q30", "wrap32", "wrap64",
 ]  # fmt: skip
 
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
@@ -65,6 +65,15 @@ def div(a: int, b: int) -> int:
     if (a >= 0) == (b > 0):
         return q if q <= INT64_MAX else INT64_MAX
     return -q
+
+
+def round_shift(x: int, s: int) -> int:
+    """x / 2^s rounded half to even (Python's ``round`` of the exact quotient), for s ≥ 1: how the
+    firmware's Telemetry puts its words in wire counts, as the wire's encoder rounds."""
+    q = x >> s
+    r = x - (q << s)
+    half = 1 << (s - 1)
+    return q + 1 if r > half or (r == half and q & 1) else q
 
 
 def angle_to_turn(angle_q28: int, inv_2pi_q30: int) -> int:

@@ -47,7 +47,7 @@ from protocol.messages import (
     Message,
     Setpoint,
 )
-from protocol.session import DeviceConfig, Validator, announced_joints
+from protocol.session import DeviceConfig, DeviceEvent, Validator, announced_joints, event_text
 from protocol.transport.base import Transport
 
 __all__ = [
@@ -376,71 +376,11 @@ class NativeCanReassembler:
 # --- the session endpoint ----------------------------------------------------------------------------
 
 
-class NativeDeviceEndpoint:
-    """:class:`protocol.session.DeviceEndpoint` on the firmware's C endpoint: the same constructor
-    and callbacks, :meth:`service` and :meth:`take_due` each tick, the same attributes (read-only).
+class _SessionView:
+    """The read-only attributes of :class:`protocol.session.DeviceEndpoint`, on a C session
+    (``self._s``: a ``Session`` or a ``Device`` of the extension, which have the same getters)."""
 
-    What it receives is handed to the C as raw counts and what the C sends is converted back, as
-    the wire does. The differences: ``events`` stays empty (the firmware keeps no text log), the
-    counters wrap at 2³² and the ticks are taken mod 2³²; a ``validate`` that answers a code that
-    never latches gets the Reject sent and then ValueError (the reference raises it before it
-    handles the rest of the tick's messages; the C goes on with them). Raises ValueError for a
-    ``joint_info`` of another joint count, or a FIFO deeper than the C's ``PROTO_SESSION_FIFO``.
-    """
-
-    def __init__(
-        self,
-        transport: Transport,
-        config: DeviceConfig,
-        validate: Validator | None = None,
-        on_accept: Callable[[Setpoint], None] | None = None,
-        on_clear: Callable[[], None] | None = None,
-        *,
-        joint_info: JointInfo | None = None,
-        on_end: Callable[[Setpoint], None] | None = None,
-        reference: Callable[[], Sequence[float]] | None = None,
-    ) -> None:
-        c = _c()
-        self.transport = transport
-        self.config = config
-        joint_info = announced_joints(config, joint_info)
-        if config.fifo_depth > c.SESSION_FIFO:
-            raise ValueError(f"fifo_depth {config.fifo_depth} is beyond the C endpoint's {c.SESSION_FIFO}")
-        self.joint_info = joint_info
-        self.limits = Limits.from_joint_info(joint_info)
-        self.validate, self.on_accept, self.on_clear = validate, on_accept, on_clear
-        self.on_end, self.reference = on_end, reference
-        self.events: deque[str] = deque(maxlen=256)
-        cfg = config
-        self._s = c.Session(
-            (cfg.node_id, cfg.joint_count, cfg.fifo_depth, cfg.control_rate_hz, cfg.watchdog_ticks,
-             cfg.host_timeout_ticks, cfg.heartbeat_ticks),
-            raw_fields(joint_info),
-            self._send,
-            on_accept=None if on_accept is None else lambda raw: on_accept(_setpoint(raw)),
-            on_clear=on_clear,
-            on_end=None if on_end is None else lambda raw: on_end(_setpoint(raw)),
-            reference=None if reference is None else lambda: tuple(ANGLE.encode(x) for x in reference()),
-            validate=None if validate is None else lambda raw: _code(validate(_setpoint(raw))),
-        )  # fmt: skip
-
-    def _send(self, msg_id: int, raw: RawMessage) -> None:
-        self.transport.send(from_raw(msg_id, raw))
-
-    def _checked(self) -> None:
-        if self._s.last_error == STATUS["BAD_FAULT"]:
-            raise ValueError("validate answered a fault code that never latches")
-
-    def service(self, tick: int) -> None:
-        """Handle everything received, run the watchdogs, send a heartbeat (and with it an ack)
-        when due, and an ack if setpoints arrived or were applied since the last."""
-        received = [(m.ID, raw_fields(m)) for m in self.transport.poll()]
-        self._s.service(tick & 0xFFFFFFFF, received)
-        self._checked()
-
-    def take_due(self, tick: int) -> list[Setpoint]:
-        """Pop the setpoints due at ``tick``, in order (see DeviceEndpoint.take_due)."""
-        return [_setpoint(raw) for raw in self._s.take_due(tick & 0xFFFFFFFF)]
+    _s: Any
 
     def latch(self, code: FaultCode, detail: int = 0) -> None:
         """Latch a fault; raises ValueError for a code that never latches."""
@@ -510,6 +450,73 @@ class NativeDeviceEndpoint:
         return int(self._s.streams_ran_dry)
 
 
+class NativeDeviceEndpoint(_SessionView):
+    """:class:`protocol.session.DeviceEndpoint` on the firmware's C endpoint: the same constructor
+    and callbacks, :meth:`service` and :meth:`take_due` each tick, the same attributes (read-only).
+
+    What it receives is handed to the C as raw counts and what the C sends is converted back, as
+    the wire does. The differences: ``events`` stays empty (the firmware keeps no text log), the
+    counters wrap at 2³² and the ticks are taken mod 2³²; a ``validate`` that answers a code that
+    never latches gets the Reject sent and then ValueError (the reference raises it before it
+    handles the rest of the tick's messages; the C goes on with them). Raises ValueError for a
+    ``joint_info`` of another joint count, or a FIFO deeper than the C's ``PROTO_SESSION_FIFO``.
+    """
+
+    def __init__(
+        self,
+        transport: Transport,
+        config: DeviceConfig,
+        validate: Validator | None = None,
+        on_accept: Callable[[Setpoint], None] | None = None,
+        on_clear: Callable[[], None] | None = None,
+        *,
+        joint_info: JointInfo | None = None,
+        on_end: Callable[[Setpoint], None] | None = None,
+        reference: Callable[[], Sequence[float]] | None = None,
+    ) -> None:
+        c = _c()
+        self.transport = transport
+        self.config = config
+        joint_info = announced_joints(config, joint_info)
+        if config.fifo_depth > c.SESSION_FIFO:
+            raise ValueError(f"fifo_depth {config.fifo_depth} is beyond the C endpoint's {c.SESSION_FIFO}")
+        self.joint_info = joint_info
+        self.limits = Limits.from_joint_info(joint_info)
+        self.validate, self.on_accept, self.on_clear = validate, on_accept, on_clear
+        self.on_end, self.reference = on_end, reference
+        self.events: deque[str] = deque(maxlen=256)
+        cfg = config
+        self._s = c.Session(
+            (cfg.node_id, cfg.joint_count, cfg.fifo_depth, cfg.control_rate_hz, cfg.watchdog_ticks,
+             cfg.host_timeout_ticks, cfg.heartbeat_ticks),
+            raw_fields(joint_info),
+            self._send,
+            on_accept=None if on_accept is None else lambda raw: on_accept(_setpoint(raw)),
+            on_clear=on_clear,
+            on_end=None if on_end is None else lambda raw: on_end(_setpoint(raw)),
+            reference=None if reference is None else lambda: tuple(ANGLE.encode(x) for x in reference()),
+            validate=None if validate is None else lambda raw: _code(validate(_setpoint(raw))),
+        )  # fmt: skip
+
+    def _send(self, msg_id: int, raw: RawMessage) -> None:
+        self.transport.send(from_raw(msg_id, raw))
+
+    def _checked(self) -> None:
+        if self._s.last_error == STATUS["BAD_FAULT"]:
+            raise ValueError("validate answered a fault code that never latches")
+
+    def service(self, tick: int) -> None:
+        """Handle everything received, run the watchdogs, send a heartbeat (and with it an ack)
+        when due, and an ack if setpoints arrived or were applied since the last."""
+        received = [(m.ID, raw_fields(m)) for m in self.transport.poll()]
+        self._s.service(tick & 0xFFFFFFFF, received)
+        self._checked()
+
+    def take_due(self, tick: int) -> list[Setpoint]:
+        """Pop the setpoints due at ``tick``, in order (see DeviceEndpoint.take_due)."""
+        return [_setpoint(raw) for raw in self._s.take_due(tick & 0xFFFFFFFF)]
+
+
 STATUS: dict[str, int] = {name: value for value, name in STATUS_NAMES.items()}
 
 
@@ -521,3 +528,139 @@ def _setpoint(raw: RawMessage) -> Setpoint:
 
 def _code(reason: FaultCode | None) -> int:
     return 0 if reason is None else int(reason)
+
+
+# --- the whole device ----------------------------------------------------------------------------
+
+
+class NativeDevice(_SessionView):
+    """The firmware's C device (``c/device.h``) on the device side of ``transport``: the control ISR
+    on the given C ``controller`` and ``reference`` (``_control`` objects, primed and started by the
+    caller), the session endpoint, the receive budget, the framing or the CAN mapping, and Telemetry.
+    The rig's Python model of the same (its firmware with :class:`protocol.session.DeviceEndpoint`
+    and the transport's own framing) gives the same bytes on the wire every tick.
+
+    Per tick: :meth:`isr` (the duties), :meth:`analyzer` for each reading of the tick, then
+    :meth:`main_loop` (reads the link once, services the session, sends). It has the read-only
+    attributes of a :class:`~protocol.session.DeviceEndpoint`, ``events`` too: the firmware keeps
+    its events as codes, read after each main loop and written in the reference's words
+    (:func:`~protocol.session.event_text`). Raises SimConfigError where the extension is not built,
+    ValueError for a
+    configuration the C refuses, TypeError for a transport it cannot frame for (not serial or CAN).
+    """
+
+    def __init__(
+        self,
+        transport: Transport,
+        config: DeviceConfig,
+        controller: Any,
+        reference: Any,
+        *,
+        joint_info: JointInfo,
+        telemetry_ticks: int,
+        adc_range_counts: int,
+        adc_shift: int,
+    ) -> None:
+        from protocol.transport.can import CanTransport
+        from protocol.transport.serial import SerialTransport
+
+        c = _c()
+        if not isinstance(transport, SerialTransport | CanTransport):
+            raise TypeError(f"the C device frames for serial and CAN links, not {type(transport).__name__}")
+        self.transport = transport
+        self.config = config
+        self.joint_info = joint_info = announced_joints(config, joint_info)
+        self.limits = Limits.from_joint_info(joint_info)
+        self.events: deque[str] = deque(maxlen=256)
+        budget = transport.budget
+        if isinstance(transport, SerialTransport):
+            kind, per_tick, capacity = c.LINK_SERIAL, c.RX_CAPACITY, c.RX_CAPACITY
+            if budget is not None:
+                per_tick, capacity = budget.per_tick, budget.capacity
+            self._serial: SerialTransport | None = transport
+            self._can: CanTransport | None = None
+        else:
+            kind, per_tick = c.LINK_CAN, c.RX_CAN if budget is None else budget.per_tick
+            capacity = per_tick
+            self._serial, self._can = None, transport
+        # a bus that counts what its receive buffer dropped (the simulator's SLCAN adapter does)
+        self._counts_drops = self._can is not None and hasattr(self._can.bus, "rx_dropped")
+        self.per_tick = per_tick
+        cfg = config
+        self._s = c.Device(
+            controller,
+            reference,
+            (cfg.node_id, cfg.joint_count, cfg.fifo_depth, cfg.control_rate_hz, cfg.watchdog_ticks,
+             cfg.host_timeout_ticks, cfg.heartbeat_ticks),
+            raw_fields(joint_info),
+            (kind, transport.node_id, transport.seed, per_tick, capacity, telemetry_ticks, adc_range_counts,
+             adc_shift),
+        )  # fmt: skip
+        self.isr = self._s.isr
+        """``isr(encoder_counts)`` → the duties (Q15) of the next tick."""
+
+    @property
+    def enabled(self) -> bool:
+        """The drive's outputs are on (the brakes released)."""
+        return bool(self._s.enabled)
+
+    @property
+    def rx_dropped(self) -> int:
+        """Units the receive path dropped: the serial ring's bytes, or the CAN bus's own count."""
+        if self._can is not None:
+            bus: Any = self._can.bus  # the simulator's SLCAN adapter counts its drops
+            return int(bus.rx_dropped) if self._counts_drops else 0
+        return int(self._s.rx_dropped)
+
+    def analyzer(self, power: int, energy: int, power_range: int, flags: int) -> None:
+        """A reading of this tick, in wire counts: sent as AnalyzerReading at :meth:`main_loop`."""
+        self._s.analyzer(power, energy, power_range, flags)
+
+    def main_loop(self, adc_counts: Sequence[int] | None) -> None:
+        """The tick's main loop: one look at the link, the session, Telemetry (``adc_counts``: the
+        current ADC's reading, needed on a Telemetry tick), then what the device sends goes out, a
+        write (or a CAN frame) each, as the Python transports send them."""
+        serial = self._serial
+        if serial is not None:
+            data = serial.read_waiting()
+            if data:
+                self._s.receive(data)
+                if serial.listener is not None:
+                    serial.log_received(data)
+            frames = self._s.main_loop(adc_counts)
+            if self._s.pending_events:
+                self._take_events()
+            if frames:
+                serial.write_frames(frames)
+            return
+        bus = self._can
+        assert bus is not None
+        receive = self._s.receive_can
+        for frame in bus.read_frames(self.per_tick):
+            other = frame.is_extended_id or frame.is_remote_frame or frame.is_error_frame
+            receive(frame.arbitration_id, frame.data, other)
+        counting: Any = bus.bus
+        frames = self._s.main_loop(adc_counts, counting.rx_dropped if self._counts_drops else 0)
+        if self._s.pending_events:
+            self._take_events()
+        if frames:
+            bus.send_frames(frames)
+
+    def _take_events(self) -> None:
+        """The firmware's events in the words of the reference's log (:func:`event_text`)."""
+        for tick, kind, a, b in self._s.events():
+            self.events.append(event_text(DeviceEvent(kind), tick, a, b))
+
+    def latch(self, code: FaultCode, detail: int = 0) -> None:
+        """Latch a fault; raises ValueError for a code that never latches."""
+        super().latch(code, detail)
+        self._take_events()
+
+    def convert(self, kind: int, value: int) -> int:
+        """Telemetry's wire counts of a Q28 angle (``kind`` 0), a Q16 velocity (1) or an ADC count (2)."""
+        return int(self._s.convert(kind, value))
+
+    @property
+    def tx_dropped(self) -> int:
+        """Messages the transmit buffer had no room for (its sizes make it never happen)."""
+        return int(self._s.tx_dropped)

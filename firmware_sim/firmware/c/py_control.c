@@ -447,6 +447,14 @@ static int Reference_set_vector(ReferenceObject *self, PyObject *value, void *cl
     return 0;
 }
 
+/* The struct itself, for the C device (device.h) that drives it: a capsule named
+ * "firmware_sim.fw_reference", valid while this object lives (the device keeps a reference to it). */
+static PyObject *Reference_get_capsule(ReferenceObject *self, void *closure)
+{
+    (void)closure;
+    return PyCapsule_New(&self->r, "firmware_sim.fw_reference", NULL);
+}
+
 static PyMethodDef Reference_methods[] = {
     {"start_at", (PyCFunction)Reference_start_at, METH_O, "Hold still at position_q28 (saturated to int32)."},
     {"push", (PyCFunction)Reference_push, METH_O, "Queue a FixedSetpoint (fields saturated to int32)."},
@@ -463,6 +471,7 @@ static PyGetSetDef Reference_getset[] = {
     {"holding", (getter)Reference_get_holding, NULL, "decelerating to rest and holding", NULL},
     {"tick", (getter)Reference_get_tick, NULL, "the last tick updated to", NULL},
     {"k", (getter)Reference_get_k, NULL, "the FirmwareConstants", NULL},
+    {"_capsule", (getter)Reference_get_capsule, NULL, "the struct fw_reference, for the C device", NULL},
     {"position", (getter)Reference_get_vector, (setter)Reference_set_vector, "Q28 rad", REF_VECTOR(position_q28)},
     {"velocity", (getter)Reference_get_vector, (setter)Reference_set_vector, "Q16 rad/s", REF_VECTOR(velocity_q16)},
     {"acceleration", (getter)Reference_get_vector, (setter)Reference_set_vector, "Q16 rad/s^2",
@@ -636,6 +645,13 @@ static PyObject *Controller_get_k(ControllerObject *self, void *closure)
     return self->k_obj;
 }
 
+/* The struct, for the C device: a capsule named "firmware_sim.fw_controller" (see Reference's). */
+static PyObject *Controller_get_capsule(ControllerObject *self, void *closure)
+{
+    (void)closure;
+    return PyCapsule_New(&self->c, "firmware_sim.fw_controller", NULL);
+}
+
 static PyMethodDef Controller_methods[] = {
     {"prime", (PyCFunction)Controller_prime, METH_O, "Take the first encoder reading without a velocity step."},
     {"sense", (PyCFunction)(void (*)(void))Controller_sense, METH_FASTCALL, "sense(counts, acceleration=None)"},
@@ -656,6 +672,7 @@ static PyGetSetDef Controller_getset[] = {
     {"duty", (getter)Controller_get_vector, (setter)Controller_set_vector, "Q15", CTL_VECTOR(duty_q15)},
     {"saturated", (getter)Controller_get_saturated, NULL, "bit j: joint j hit a limit this tick", NULL},
     {"k", (getter)Controller_get_k, NULL, "the FirmwareConstants", NULL},
+    {"_capsule", (getter)Controller_get_capsule, NULL, "the struct fw_controller, for the C device", NULL},
     {NULL, NULL, NULL, NULL, NULL},
 };
 

@@ -7,6 +7,9 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
+#include <string.h>
+
+#include "device.h"
 #include "protocol.h"
 
 /* --- the status names, from the C identifiers themselves --------------------------------------- */
@@ -896,9 +899,11 @@ static PyObject *session_latch(SessionObject *self, PyObject *args) {
     return PyLong_FromLong((long)status);
 }
 
-static PyObject *session_fifo(SessionObject *self, void *unused) {
+static const proto_session *session_of(PyObject *self);
+
+static PyObject *session_fifo(PyObject *self, void *unused) {
     (void)unused;
-    const proto_session *s = &self->s;
+    const proto_session *s = session_of(self);
     PyObject *list = PyList_New(0);
     for (unsigned k = 0; list != NULL && k < s->fifo_count; k++) {
         PyObject *values = setpoint_values(&s->fifo[(s->fifo_head + k) % PROTO_SESSION_FIFO]);
@@ -912,8 +917,8 @@ static PyObject *session_fifo(SessionObject *self, void *unused) {
     return list;
 }
 
-static PyObject *session_counter(SessionObject *self, void *which) {
-    const proto_session *s = &self->s;
+static PyObject *session_counter(PyObject *self, void *which) {
+    const proto_session *s = session_of(self);
     uint32_t deadline = 0;
     switch ((int)(intptr_t)which) {
     case 0:
@@ -993,6 +998,357 @@ static PyTypeObject SessionType = {
     .tp_getset = session_getset,
 };
 
+/* --- the device (device.h): controller, reference, session and link in one -------------------- */
+
+typedef struct {
+    PyObject_HEAD
+    PyObject *controller, *reference; /* the _control objects whose structs the device drives */
+    struct fw_device d;
+} DeviceObject;
+
+static PyTypeObject DeviceType;
+
+static const proto_session *session_of(PyObject *self) {
+    if (Py_IS_TYPE(self, &DeviceType)) {
+        return &((DeviceObject *)self)->d.session;
+    }
+    return &((SessionObject *)self)->s;
+}
+
+/* The struct a _control object holds (its capsule), or NULL with TypeError for anything else. */
+static void *struct_of(PyObject *owner, const char *name, const char *what) {
+    PyObject *capsule = PyObject_GetAttrString(owner, "_capsule");
+    void *pointer = capsule && PyCapsule_IsValid(capsule, name) ? PyCapsule_GetPointer(capsule, name) : NULL;
+    Py_XDECREF(capsule);
+    if (pointer == NULL) {
+        PyErr_Clear();
+        PyErr_Format(PyExc_TypeError, "%s must be the C firmware's (firmware_sim.firmware._control), not %.80s", what,
+                     Py_TYPE(owner)->tp_name);
+    }
+    return pointer;
+}
+
+static int device_init(DeviceObject *self, PyObject *args, PyObject *kwargs) {
+    static char *keywords[] = {"controller", "reference", "config", "joint_info", "link", NULL};
+    PyObject *controller, *reference, *config, *joint_info, *link;
+    if (!PyArg_ParseTupleAndKeywords(args, kwargs, "OOOOO:Device", keywords, &controller, &reference, &config,
+                                     &joint_info, &link)) {
+        return -1;
+    }
+    struct fw_controller *c = struct_of(controller, "firmware_sim.fw_controller", "controller");
+    struct fw_reference *r = c ? struct_of(reference, "firmware_sim.fw_reference", "reference") : NULL;
+    if (r == NULL) {
+        return -1;
+    }
+    proto_session_config sc;
+    if (!PyArg_ParseTuple(config, "O&O&O&O&O&O&O&;config is (node_id, joint_count, fifo_depth, control_rate_hz, "
+                                  "watchdog_ticks, host_timeout_ticks, heartbeat_ticks)",
+                          u8_arg, &sc.node_id, u8_arg, &sc.joint_count, u16_arg, &sc.fifo_depth, u16_arg,
+                          &sc.control_rate_hz, u16_arg, &sc.watchdog_ticks, u16_arg, &sc.host_timeout_ticks, u16_arg,
+                          &sc.heartbeat_ticks)) {
+        return -1;
+    }
+    struct fw_device_config dc;
+    long adc_range;
+    if (!PyArg_ParseTuple(link, "O&O&O&O&O&O&lO&;link is (kind, node_id, seed, rx_per_tick, rx_capacity, "
+                                "telemetry_ticks, adc_range_counts, adc_shift)",
+                          u8_arg, &dc.link, u8_arg, &dc.node_id, u16_arg, &dc.seed, u16_arg, &dc.rx_per_tick, u16_arg,
+                          &dc.rx_capacity, u16_arg, &dc.telemetry_ticks, &adc_range, u8_arg, &dc.adc_shift)) {
+        return -1;
+    }
+    dc.adc_range_counts = adc_range < 0 || adc_range > INT32_MAX ? 0 : (int32_t)adc_range;
+    proto_message info;
+    PyObject *header, *columns;
+    if (!PyArg_ParseTuple(joint_info, "OO;joint_info is (header, joint_columns) of raw counts", &header, &columns) ||
+        message_from(PROTO_JOINT_INFO, header, columns, &info) < 0) {
+        return -1;
+    }
+    proto_status session_status;
+    if (fw_device_init(&self->d, c, r, &sc, &info.u.joint_info, &dc, &session_status) != FW_DEVICE_OK) {
+        PyErr_SetString(PyExc_ValueError, session_status != PROTO_OK
+                                              ? "the C session endpoint refuses this configuration or these limits"
+                                              : "the C device refuses this link or telemetry configuration");
+        return -1;
+    }
+    Py_INCREF(controller);
+    Py_XSETREF(self->controller, controller);
+    Py_INCREF(reference);
+    Py_XSETREF(self->reference, reference);
+    return 0;
+}
+
+static void device_dealloc(DeviceObject *self) {
+    Py_CLEAR(self->controller);
+    Py_CLEAR(self->reference);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int counts3(PyObject *o, int32_t out[FW_JOINTS], const char *what) {
+    PyObject *seq = PySequence_Fast(o, what);
+    if (seq == NULL) {
+        return -1;
+    }
+    if (PySequence_Fast_GET_SIZE(seq) != FW_JOINTS) {
+        Py_DECREF(seq);
+        PyErr_Format(PyExc_ValueError, "%s: expected %d values", what, FW_JOINTS);
+        return -1;
+    }
+    for (int j = 0; j < FW_JOINTS; j++) {
+        int overflow = 0;
+        long long v = PyLong_AsLongLongAndOverflow(PySequence_Fast_GET_ITEM(seq, j), &overflow);
+        if ((v == -1 && PyErr_Occurred()) || overflow || v < INT32_MIN || v > INT32_MAX) {
+            Py_DECREF(seq);
+            if (!PyErr_Occurred()) {
+                PyErr_Format(PyExc_ValueError, "%s: a count beyond int32", what);
+            }
+            return -1;
+        }
+        out[j] = (int32_t)v;
+    }
+    Py_DECREF(seq);
+    return 0;
+}
+
+static PyObject *device_isr(DeviceObject *self, PyObject *counts_obj) {
+    int32_t counts[FW_JOINTS];
+    if (counts3(counts_obj, counts, "encoder counts") < 0) {
+        return NULL;
+    }
+    if (fw_device_isr(&self->d, counts) != FW_DEVICE_OK) {
+        PyErr_SetString(PyExc_ValueError, "the ISR refused the tick (beyond the firmware's tick range)");
+        return NULL;
+    }
+    const int32_t *duty = self->d.controller->duty_q15;
+    return Py_BuildValue("(iii)", (int)duty[0], (int)duty[1], (int)duty[2]);
+}
+
+static PyObject *device_analyzer(DeviceObject *self, PyObject *args) {
+    struct fw_analyzer_counts reading;
+    long power;
+    long long energy;
+    unsigned long power_range;
+    if (!PyArg_ParseTuple(args, "lLkO&:analyzer", &power, &energy, &power_range, u8_arg, &reading.flags)) {
+        return NULL;
+    }
+    if (power < INT32_MIN || power > INT32_MAX || power_range > UINT32_MAX) {
+        PyErr_SetString(PyExc_ValueError, "analyzer(): power or power_range beyond its field");
+        return NULL;
+    }
+    reading.power = (int32_t)power;
+    reading.energy = (int64_t)energy;
+    reading.power_range = (uint32_t)power_range;
+    fw_device_analyzer(&self->d, &reading);
+    Py_RETURN_NONE;
+}
+
+static PyObject *device_receive(DeviceObject *self, PyObject *arg) {
+    Py_buffer data;
+    if (PyObject_GetBuffer(arg, &data, PyBUF_SIMPLE) < 0) {
+        return NULL;
+    }
+    fw_device_receive(&self->d, (const uint8_t *)data.buf, (size_t)data.len);
+    PyBuffer_Release(&data);
+    Py_RETURN_NONE;
+}
+
+static PyObject *device_receive_can(DeviceObject *self, PyObject *args) {
+    unsigned long id;
+    Py_buffer data;
+    int other;
+    if (!PyArg_ParseTuple(args, "ky*p:receive_can", &id, &data, &other)) {
+        return NULL;
+    }
+    proto_can_frame frame = {0};
+    /* a frame's identifier and length as the reassembler judges them: longer data is what CAN never
+       carries, an identifier beyond 11 bits is another kind of frame */
+    bool foreign = other || id > 0x7FFu || data.len > 8;
+    frame.id = (uint16_t)(id & 0x7FFu);
+    frame.length = (uint8_t)(data.len > 8 ? 8 : data.len);
+    memcpy(frame.data, data.buf, frame.length);
+    PyBuffer_Release(&data);
+    fw_device_receive_can(&self->d, &frame, foreign);
+    Py_RETURN_NONE;
+}
+
+static PyObject *device_tx(DeviceObject *self, PyObject *unused);
+
+static PyObject *device_main_loop(DeviceObject *self, PyObject *args) {
+    PyObject *adc_obj;
+    unsigned long can_dropped = 0;
+    if (!PyArg_ParseTuple(args, "O|k:main_loop", &adc_obj, &can_dropped)) {
+        return NULL;
+    }
+    int32_t adc[FW_JOINTS] = {0, 0, 0};
+    if (adc_obj != Py_None && counts3(adc_obj, adc, "ADC counts") < 0) {
+        return NULL;
+    }
+    fw_device_main_loop(&self->d, adc, (uint32_t)(can_dropped & 0xFFFFFFFFu));
+    return device_tx(self, NULL);
+}
+
+static PyObject *device_tx(DeviceObject *self, PyObject *unused) {
+    (void)unused;
+    struct fw_device *d = &self->d;
+    if (d->tx_frames == 0) {
+        return PyList_New(0);
+    }
+    PyObject *list = PyList_New(d->tx_frames);
+    for (uint16_t i = 0; list != NULL && i < d->tx_frames; i++) {
+        PyObject *item;
+        if (d->config.link == FW_LINK_CAN) {
+            item = Py_BuildValue("(iy#)", d->tx_can[i].id, (const char *)d->tx_can[i].data,
+                                 (Py_ssize_t)d->tx_can[i].length);
+        } else {
+            size_t length;
+            const uint8_t *frame = fw_device_tx_frame(d, i, &length);
+            item = PyBytes_FromStringAndSize((const char *)frame, (Py_ssize_t)length);
+        }
+        if (item == NULL) {
+            Py_CLEAR(list);
+            break;
+        }
+        PyList_SET_ITEM(list, i, item);
+    }
+    fw_device_tx_clear(d);
+    return list;
+}
+
+static PyObject *device_events(DeviceObject *self, PyObject *unused) {
+    (void)unused;
+    struct fw_device *d = &self->d;
+    PyObject *list = PyList_New(d->event_count);
+    for (uint16_t i = 0; list != NULL && i < d->event_count; i++) {
+        const struct fw_device_event *e = &d->events[i];
+        PyObject *item = Py_BuildValue("(Likk)", (long long)e->tick, (int)e->kind, (unsigned long)e->a,
+                                       (unsigned long)e->b);
+        if (item == NULL) {
+            Py_CLEAR(list);
+            break;
+        }
+        PyList_SET_ITEM(list, i, item);
+    }
+    fw_device_events_clear(d);
+    return list;
+}
+
+static PyObject *device_latch(DeviceObject *self, PyObject *args) {
+    uint8_t code;
+    uint16_t detail = 0;
+    if (!PyArg_ParseTuple(args, "O&|O&:latch", u8_arg, &code, u16_arg, &detail)) {
+        return NULL;
+    }
+    return PyLong_FromLong((long)proto_session_latch(&self->d.session, code, detail));
+}
+
+static PyObject *device_counter(DeviceObject *self, void *which) {
+    const struct fw_device *d = &self->d;
+    switch ((int)(intptr_t)which) {
+    case 0:
+        return PyBool_FromLong(d->enabled);
+    case 1:
+        return PyLong_FromLongLong(d->tick);
+    case 2:
+        return PyLong_FromUnsignedLong(d->rx_dropped);
+    case 3:
+        return PyLong_FromUnsignedLong(d->bad_messages);
+    case 4:
+        return PyLong_FromUnsignedLong(d->foreign);
+    case 5:
+        return PyLong_FromUnsignedLong(d->tx_dropped);
+    case 6:
+        return PyLong_FromLong(d->saturated);
+    case 7:
+        return PyLong_FromUnsignedLong(d->deframer.bad_frames + d->reassembler.bad_frames);
+    case 8:
+        return PyLong_FromLong(d->power);
+    case 9:
+        return PyLong_FromLong(d->event_count);
+    default:
+        return PyLong_FromUnsignedLong(d->events_dropped);
+    }
+}
+
+static PyObject *device_convert(DeviceObject *self, PyObject *args) {
+    int kind;
+    long value;
+    if (!PyArg_ParseTuple(args, "il:convert", &kind, &value)) {
+        return NULL;
+    }
+    if (value < INT32_MIN || value > INT32_MAX) {
+        PyErr_SetString(PyExc_ValueError, "convert(): a value beyond int32");
+        return NULL;
+    }
+    const int32_t v = (int32_t)value;
+    switch (kind) {
+    case 0:
+        return PyLong_FromLong(fw_device_angle_counts(&self->d, v));
+    case 1:
+        return PyLong_FromLong(fw_device_velocity_counts(&self->d, v));
+    default:
+        return PyLong_FromLong(fw_device_current_counts(&self->d, v));
+    }
+}
+
+static PyMethodDef device_methods[] = {
+    {"isr", (PyCFunction)device_isr, METH_O, "isr(encoder_counts) -> duties (Q15): the next tick's interrupt"},
+    {"analyzer", (PyCFunction)device_analyzer, METH_VARARGS, "analyzer(power, energy, power_range, flags): counts"},
+    {"receive", (PyCFunction)device_receive, METH_O, "receive(bytes): what the UART received"},
+    {"receive_can", (PyCFunction)device_receive_can, METH_VARARGS, "receive_can(id, data, other): one CAN frame"},
+    {"main_loop", (PyCFunction)device_main_loop, METH_VARARGS, "main_loop(adc_counts or None, can_dropped=0) -> what to send (as tx())"},
+    {"tx", (PyCFunction)device_tx, METH_NOARGS, "what to send, in order: [bytes] or [(id, data)]; then cleared"},
+    {"latch", (PyCFunction)device_latch, METH_VARARGS, "latch(code, detail=0) -> status"},
+    {"events", (PyCFunction)device_events, METH_NOARGS, "the events since the last call: [(tick, kind, a, b)]"},
+    {"convert", (PyCFunction)device_convert, METH_VARARGS,
+     "convert(kind, value): Telemetry's counts of a Q28 angle (0), Q16 velocity (1) or ADC count (2)"},
+    {NULL, NULL, 0, NULL},
+};
+
+#define COUNTER(name, k, doc) {name, (getter)session_counter, NULL, doc, (void *)(k)}
+#define DEVICE(name, k, doc) {name, (getter)device_counter, NULL, doc, (void *)(k)}
+static PyGetSetDef device_getset[] = {
+    COUNTER("state", 0, "DeviceState"),
+    COUNTER("faults", 1, "FaultFlags latched"),
+    COUNTER("expected_seq", 2, "the setpoint sequence number expected next"),
+    COUNTER("credit_limit", 3, "retired + FIFO depth, mod 2^16"),
+    COUNTER("applied", 4, "setpoints applied in this session, mod 2^32"),
+    COUNTER("retired", 5, "setpoints retired in this session (and fences), mod 2^32"),
+    COUNTER("rejected", 6, "setpoints answered with Reject"),
+    COUNTER("taken", 7, "setpoints applied over every session"),
+    COUNTER("streams_ended", 8, "streams ended by STOP, DISABLE or CLEAR_FAULT"),
+    COUNTER("streams_ran_dry", 9, "streams that ended by themselves"),
+    COUNTER("session", 10, "the open session, or None"),
+    COUNTER("tick", 11, "the tick of the last service"),
+    COUNTER("watchdog_deadline", 12, "the tick the watchdog latches at, or None unless streaming"),
+    COUNTER("last_error", 13, "PROTO_BAD_FAULT once validate answered a code that never latches"),
+    {"fifo", (getter)session_fifo, NULL, "the setpoints in the FIFO, in order", NULL},
+    DEVICE("enabled", 0, "the drive's outputs on"),
+    DEVICE("device_tick", 1, "the tick of the last ISR (-1 before the first)"),
+    DEVICE("rx_dropped", 2, "bytes the receive ring had no room for (serial), mod 2^32"),
+    DEVICE("bad_messages", 3, "frames for this node whose message does not decode"),
+    DEVICE("foreign", 4, "frames for other nodes, and CAN frames of other kinds"),
+    DEVICE("tx_dropped", 5, "messages the transmit buffer had no room for"),
+    DEVICE("saturated", 6, "joints saturated since the last Telemetry"),
+    DEVICE("bad_frames", 7, "frames the deframer or the CAN reassembler refused"),
+    DEVICE("power", 8, "the last analyzer reading's power, µW (INT32_MIN before one)"),
+    DEVICE("pending_events", 9, "events held until events() reads them"),
+    DEVICE("events_dropped", 10, "events beyond the device's store before a read"),
+    {NULL, NULL, NULL, NULL, NULL},
+};
+#undef COUNTER
+#undef DEVICE
+
+static PyTypeObject DeviceType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "firmware_sim.firmware._protocol.Device",
+    .tp_basicsize = sizeof(DeviceObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "The C device firmware (device.h): Device(controller, reference, config, joint_info, link).",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)device_init,
+    .tp_dealloc = (destructor)device_dealloc,
+    .tp_methods = device_methods,
+    .tp_getset = device_getset,
+};
+
 /* --- the module -------------------------------------------------------------------------------- */
 
 static PyMethodDef methods[] = {
@@ -1024,7 +1380,8 @@ static int add_int(PyObject *m, const char *name, long value) {
 }
 
 PyMODINIT_FUNC PyInit__protocol(void) {
-    if (PyType_Ready(&DeframerType) < 0 || PyType_Ready(&ReassemblerType) < 0 || PyType_Ready(&SessionType) < 0) {
+    if (PyType_Ready(&DeframerType) < 0 || PyType_Ready(&ReassemblerType) < 0 || PyType_Ready(&SessionType) < 0 ||
+        PyType_Ready(&DeviceType) < 0) {
         return NULL;
     }
     PyObject *m = PyModule_Create(&module);
@@ -1063,7 +1420,35 @@ PyMODINIT_FUNC PyInit__protocol(void) {
         Py_DECREF(&SessionType);
         goto fail;
     }
-    if (add_int(m, "SESSION_FIFO", PROTO_SESSION_FIFO) < 0) {
+    Py_INCREF(&DeviceType);
+    if (PyModule_AddObject(m, "Device", (PyObject *)&DeviceType) < 0) {
+        Py_DECREF(&DeviceType);
+        goto fail;
+    }
+    static const struct {
+        const char *name;
+        long value;
+    } EVENTS[] = {{"RAN_DRY", PROTO_EVENT_RAN_DRY}, {"FAULT", PROTO_EVENT_FAULT},
+                  {"HELLO_BUSY", PROTO_EVENT_HELLO_BUSY}, {"SESSION_OPENED", PROTO_EVENT_SESSION_OPENED},
+                  {"HELLO_REFUSED", PROTO_EVENT_HELLO_REFUSED}, {"FAULTS_CLEARED", PROTO_EVENT_FAULTS_CLEARED},
+                  {"STOPPED", PROTO_EVENT_STOPPED}};
+    PyObject *events = PyDict_New();
+    for (size_t k = 0; events != NULL && k < sizeof EVENTS / sizeof EVENTS[0]; k++) {
+        PyObject *value = PyLong_FromLong(EVENTS[k].value);
+        if (value == NULL || PyDict_SetItemString(events, EVENTS[k].name, value) < 0) {
+            Py_XDECREF(value);
+            Py_CLEAR(events);
+            break;
+        }
+        Py_DECREF(value);
+    }
+    if (events == NULL || PyModule_AddObject(m, "EVENTS", events) < 0) {
+        Py_XDECREF(events);
+        goto fail;
+    }
+    if (add_int(m, "SESSION_FIFO", PROTO_SESSION_FIFO) < 0 || add_int(m, "LINK_SERIAL", FW_LINK_SERIAL) < 0 ||
+        add_int(m, "LINK_CAN", FW_LINK_CAN) < 0 || add_int(m, "RX_CAPACITY", FW_DEVICE_RX_CAPACITY) < 0 ||
+        add_int(m, "RX_CAN", FW_DEVICE_RX_CAN) < 0) {
         goto fail;
     }
     if (add_int(m, "MAX_PAYLOAD", PROTO_MAX_PAYLOAD) < 0 || add_int(m, "MAX_WIRE_FRAME", PROTO_MAX_WIRE_FRAME) < 0 ||
