@@ -34,8 +34,9 @@ import struct
 import time
 from array import array
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from firmware_sim.analyzer import AnalyzerConfig, PowerAnalyzer, Reading
 from firmware_sim.errors import SimConfigError
@@ -68,6 +69,7 @@ from protocol.messages import (
     AnalyzerReading,
     DeviceState,
     FaultCode,
+    FaultFlags,
     JointAxis,
     JointInfo,
     Setpoint,
@@ -81,6 +83,7 @@ from protocol.transport.serial import SerialTransport
 
 __all__ = [
     "LOOP_LATENCY_TICKS",
+    "Device",
     "Pacer",
     "Rig",
     "RigConfig",
@@ -91,6 +94,30 @@ __all__ = [
 
 HISTOGRAM_BINS = 100_000  # the pacer's lateness histogram: 1 µs bins, up to 100 ms
 LOOP_LATENCY_TICKS = 1  # encoders sampled at a tick's start act through the duties of the next tick
+
+
+class Device(Protocol):
+    """The firmware's whole device as the rig drives it every tick (:meth:`Rig.attach`): the C
+    device in process (:class:`~firmware_sim.firmware.native_protocol.NativeDevice`), or one on
+    another processor. ``isr`` takes the encoder counts of the tick and answers the duties (Q15);
+    ``analyzer`` is given each reading of the tick in wire counts; ``main_loop`` follows, with the
+    current ADC's counts on a Telemetry tick (else ``None``). The rest is read for status lines."""
+
+    @property
+    def enabled(self) -> bool: ...
+    @property
+    def rx_dropped(self) -> int: ...
+    @property
+    def state(self) -> DeviceState: ...
+    @property
+    def faults(self) -> FaultFlags: ...
+    @property
+    def taken(self) -> int: ...
+    @property
+    def streams_ended(self) -> int: ...
+    def isr(self, counts: list[int], /) -> Sequence[int]: ...
+    def analyzer(self, power: int, energy: int, power_range: int, flags: int, /) -> None: ...
+    def main_loop(self, adc_counts: Sequence[int] | None, /) -> None: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -186,7 +213,7 @@ class Rig:
         self._start_at()
         # The device: the C firmware's whole device (ISR, session, link, Telemetry) where it is built
         # and the link is serial or CAN; else the ISR here with the Python endpoint and framing.
-        self.device: NativeDevice | None = None
+        self.device: Device | None = None
         self.endpoint: DeviceEndpoint | NativeDevice | None = None
         if (
             transport is not None
@@ -246,7 +273,19 @@ class Rig:
             self._main_loop(tick)
         self.tick = tick + 1
 
-    def _step_device(self, device: NativeDevice) -> None:
+    def attach(self, device: Device) -> None:
+        """Drive ``device`` instead of this rig's own firmware, from the next tick: a rig made
+        without a link (``transport`` None) becomes the plant of a firmware that runs elsewhere (a
+        processor in the loop). The integer log is then not kept (its torques are the device's), and
+        :attr:`endpoint` stays ``None``: the device's session is its own."""
+        if self.endpoint is not None:
+            raise SimConfigError(
+                "this rig already runs a firmware on its link: attach a device to a rig without one"
+            )
+        self.device = device
+        self.log_digest = False
+
+    def _step_device(self, device: Device) -> None:
         """One control period of the C device: its ISR, the hardware, its main loop."""
         tick = self.tick
         counts = self.encoders.read(self.state[:3])
@@ -358,7 +397,7 @@ class Rig:
         self._saturated = 0
 
     def _publish(self, reading: Reading) -> None:
-        if self.endpoint is None:
+        if self.endpoint is None and self.device is None:
             return
         flags = AnalyzerFlags.OVER_RANGE if reading.over_range else AnalyzerFlags.NONE
         if reading.auto_range:
@@ -371,6 +410,7 @@ class Rig:
                 int(flags),
             )
             return
+        assert self.endpoint is not None
         self.endpoint.transport.send(
             AnalyzerReading(
                 self.tick & 0xFFFFFFFF, reading.power_w, reading.energy_j, reading.power_range_w, flags

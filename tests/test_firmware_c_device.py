@@ -26,6 +26,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from firmware_sim.errors import SimConfigError
 from firmware_sim.firmware import native_protocol as native
 from firmware_sim.rig import Rig, RigConfig
 from firmware_sim.twins import KNOB_CHOICES, Knobs, Mismatch, Twins, run_scenario
@@ -236,3 +237,36 @@ def test_built_with_sanitizers_every_test_here_passes(tmp_path: Path) -> None:
     run = subprocess.run([sys.executable, "-c", runner], capture_output=True, text=True, env=env, timeout=900)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     assert " passed" in run.stdout and "runtime error" not in run.stderr
+
+
+def test_a_rig_without_a_link_is_the_plant_of_a_device_attached_to_it() -> None:
+    """Rig.attach: the plant of one rig driven by a device built elsewhere moves exactly as a rig
+    that runs that device itself (here the other rig's C device; on a processor in the loop, the
+    image's), and a rig that has a firmware on a link refuses a second one."""
+    from protocol.framing import encode_frame
+    from protocol.messages import PROTOCOL_VERSION, SCHEMA_FINGERPRINT, Command, CommandCode, Hello
+
+    ends = [socket_pair() for _ in range(2)]
+    own = Rig(ROBOT, SerialTransport(ends[0][0]), RigConfig(initial_deg=(0.0, 30.0, -40.0)))
+    donor = Rig(ROBOT, SerialTransport(ends[1][0]), RigConfig(initial_deg=(0.0, 30.0, -40.0)))
+    plant = Rig(ROBOT, None, RigConfig(initial_deg=(0.0, 30.0, -40.0)))
+    try:
+        assert donor.device is not None
+        plant.attach(donor.device)
+        with pytest.raises(SimConfigError, match="already runs a firmware"):
+            own.attach(donor.device)
+        seed = own.endpoint.transport.seed if own.endpoint is not None else 0
+        for message in (Hello(PROTOCOL_VERSION, SCHEMA_FINGERPRINT, 9), Command(CommandCode.ENABLE, 1)):
+            frame = encode_frame(message.ID, 1, message.encode(), seed)
+            for _, host in ends:
+                host.write(frame)
+        for _ in range(400):
+            own.step()
+            plant.step()
+        assert plant.enabled and own.enabled
+        assert plant.state == own.state and plant.energy == own.energy
+        assert any(v != 0.0 for v in plant.state[3:])  # driven: the brakes released, the arm moved
+    finally:
+        for device_end, host in ends:
+            device_end.close()
+            host.close()
