@@ -11,8 +11,9 @@ accepts is within the limits — the rig's own validator is the one under test.
 With ``native`` (``--native``) every input is also fed to the C firmware's deframer and decoder
 (:mod:`firmware_sim.firmware.native_protocol`) beside the Python model of them
 (:class:`~protocol.framing.Deframer` and :func:`~protocol.messages.decode`), byte for byte what the
-device's link read (its own transmissions too, which ``loop://`` hands back): any frame, counter,
-message or refusal in which they differ is a violation.
+device's link read (its own transmissions too, which ``loop://`` hands back), and to the C session
+endpoint on a link of its own: any frame, counter, message or refusal in which they differ, and
+any answer, acceptance, refusal or state of the C endpoint that is not the model's, is a violation.
 
 ``python -m firmware_sim.fuzz [N] [--seed S] [--native]`` runs N inputs and prints the counters.
 """
@@ -39,6 +40,7 @@ from protocol.messages import (
     VELOCITY,
     Command,
     CommandCode,
+    FaultCode,
     Hello,
     Message,
     Setpoint,
@@ -122,12 +124,47 @@ class NativeCheck:
         return problems
 
 
+class _EndpointTwin:
+    """The C firmware's session endpoint (:class:`NativeDeviceEndpoint`) on a ``loop://`` link of its
+    own, with the same configuration and validator as the model's: after each input, what it
+    accepted, refused and sent, and its state, must be the model's."""
+
+    def __init__(self, config: DeviceConfig, validate: Callable[[Setpoint], FaultCode | None]) -> None:
+        from firmware_sim.firmware.native_protocol import NativeDeviceEndpoint
+
+        self.port = serial.serial_for_url("loop://", timeout=0)
+        self.tap = _TappedPort(self.port)
+        self.link = SerialTransport(self.tap)
+        self.accepted = 0
+        self.endpoint = NativeDeviceEndpoint(self.link, config, validate=validate, on_accept=self._accept)
+
+    def _accept(self, sp: Setpoint) -> None:
+        self.accepted += 1
+
+    def check(self, model: DeviceEndpoint, accepted: int, sent: bytes, where: str) -> list[str]:
+        ep = self.endpoint
+        got = (self.accepted, ep.rejected, ep.state, ep.faults, ep.expected_seq, len(ep.fifo), ep.session)
+        want = (accepted, model.rejected, model.state, model.faults, model.expected_seq, len(model.fifo),
+                model.session)  # fmt: skip
+        problems = []
+        if got != want:
+            problems.append(f"{where}: the C endpoint is at {got}, the model at {want}")
+        if bytes(self.tap.sent) != sent:
+            problems.append(f"{where}: the C endpoint sent {bytes(self.tap.sent)!r}, the model {sent!r}")
+        self.tap.sent.clear()
+        return problems
+
+    def close(self) -> None:
+        self.link.close()
+
+
 class _TappedPort:
     """A port that keeps a copy of every byte read from it (what the device's link took in)."""
 
     def __init__(self, port: serial.SerialBase) -> None:
         self._port = port
         self.taken = bytearray()
+        self.sent = bytearray()
 
     @property
     def timeout(self) -> float | None:
@@ -142,6 +179,7 @@ class _TappedPort:
         return int(self._port.in_waiting)
 
     def write(self, data: bytes, /) -> int | None:
+        self.sent += data
         return self._port.write(data)  # type: ignore[no-any-return]
 
     def read(self, size: int = 1, /) -> bytes:
@@ -177,14 +215,13 @@ def fuzz(n: int, seed: int = 0, robot: Robot | None = None, *, native: bool = Fa
             ):
                 report.violations.append(f"accepted out-of-limit setpoint {sp}")
 
-    endpoint = DeviceEndpoint(
-        link,
-        DeviceConfig(host_timeout_ticks=60000, watchdog_ticks=60000),
-        validate=guard._validate,
-        on_accept=on_accept,
-    )
+    config = DeviceConfig(host_timeout_ticks=60000, watchdog_ticks=60000)
+    endpoint = DeviceEndpoint(link, config, validate=guard._validate, on_accept=on_accept)
     seed16 = link.seed
     check = NativeCheck(seed16, link.node_id) if native else None
+    twin: _EndpointTwin | None = None
+    if native:  # the C session endpoint on a link of its own, fed the same inputs
+        twin = _EndpointTwin(config, guard._validate)
     next_seq = 0
     session = 1
 
@@ -234,12 +271,19 @@ def fuzz(n: int, seed: int = 0, robot: Robot | None = None, *, native: bool = Fa
         try:
             endpoint.service(tick)
             endpoint.take_due(tick)
+            if twin is not None:
+                twin.port.write(data)
+                twin.endpoint.service(tick)
+                twin.endpoint.take_due(tick)
         except Exception as exc:  # nothing may escape the receive path
             report.violations.append(f"input {tick}: {type(exc).__name__}: {exc}")
             break
         if check is not None and tap is not None:
             report.violations += check.check(bytes(tap.taken), f"input {tick}")
             tap.taken.clear()
+        if twin is not None and tap is not None:
+            report.violations += twin.check(endpoint, report.accepted, bytes(tap.sent), f"input {tick}")
+            tap.sent.clear()
         if endpoint.expected_seq != next_seq & 0xFFFF:
             next_seq = endpoint.expected_seq
         report.inputs += 1
@@ -247,6 +291,8 @@ def fuzz(n: int, seed: int = 0, robot: Robot | None = None, *, native: bool = Fa
     report.bad_frames = link.deframer.bad_frames
     report.bad_messages = link.bad_messages
     report.rejected = endpoint.rejected
+    if twin is not None:
+        twin.close()
     if check is not None:
         report.native_frames, report.native_bad_messages = check.c.frames, check.bad_messages
         d, m = link.deframer, check.model  # the model must have seen what the device's link saw
