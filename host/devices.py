@@ -1,8 +1,8 @@
 """The controllers a comparison streams its motions to.
 
 - :class:`VirtualController` — a controller started in-process (firmware_sim's rig) on a python-can
-  ``virtual`` bus or on a pty with the serial framing, in lockstep: the simulation advances while the
-  host waits, so a run is deterministic and faster than real time. Each motion gets a fresh controller
+  ``virtual`` bus or with the serial framing on a socket pair, in lockstep: the simulation advances
+  while the host waits, so a run is deterministic and faster than real time. Each motion gets a fresh controller
   at rest at the motion's start.
 - :class:`LinkedController` — a controller running elsewhere (a process, a board) on a link the caller
   opened (:func:`protocol.transport.options.open_link`, the link options of ``armhost run``);
@@ -86,7 +86,8 @@ class VirtualController(Controller):
     """A fresh in-process controller for every motion, at rest at the motion's start, in lockstep.
 
     ``transport`` is ``"can"`` (a python-can ``virtual`` bus of its own) or ``"serial"`` (the serial
-    framing over a pty pair). ``bus_log`` (a ``can.Logger``: ``armhost run --log``) sees every frame
+    framing over a socket pair: a cable with no latency, so that the lockstep is exact; a pty hands
+    bytes over later, at a time the kernel picks). ``bus_log`` (a ``can.Logger``: ``armhost run --log``) sees every frame
     the host sends and receives on every motion's link, one log for the run; :meth:`close` stops it.
     ``firmware`` is the rig's (``"c"`` or ``"python"``; default: the C one where it is built), which
     :attr:`firmware` then names; raises ``SimConfigError`` (a ValueError) for one that cannot run.
@@ -141,11 +142,11 @@ class VirtualController(Controller):
             device_link: Transport = CanTransport.open(channel=channel, budget=budget)
             host_link: Transport = CanTransport.open(channel=channel)
         else:
-            from protocol.transport.pty import PtyPort  # POSIX only: imported where it is used
+            from protocol.transport.socketpair import socket_pair
 
-            pty = PtyPort()
-            device_link = SerialTransport(pty, budget=ReceiveBudget.serial(DEFAULT_BAUDRATE, rate))
-            host_link = SerialTransport.open(url=pty.slave_path)
+            device_end, host_end = socket_pair()
+            device_link = SerialTransport(device_end, budget=ReceiveBudget.serial(DEFAULT_BAUDRATE, rate))
+            host_link = SerialTransport(host_end)
         if self.bus_log is not None:  # the host's side sees every frame of the two-node link
             host_link.attach(self.bus_log, own=False)
         try:

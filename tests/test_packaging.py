@@ -261,8 +261,8 @@ WITHOUT_POSIX = """
                         "--output", "plan.json"]),
         ("serve", device, ["serve", "-i", "virtual", "-c", "no-posix", "--lockstep", "--duration", "0.05",
                            "--status-every", "0"]),
-        ("run on a pty", host, ["run", "--start", "0,0", "--goal", "10,0", "--method", "linear",
-                                "--transport", "serial"]),
+        ("run serial", host, ["run", "--start", "0,0", "--goal", "10,0", "--method", "linear", "--json",
+                              "--transport", "serial"]),
         ("serve on a pty", device, ["serve", "--serial", "pty", "--duration", "0.05"]),
         ("slcan on a pty", device, ["serve", "-i", "slcan", "-c", "pty", "--duration", "0.05"]),
     ):
@@ -280,7 +280,7 @@ def test_default_paths_run_without_the_posix_only_modules(tmp_path: Path) -> Non
     # virtual bus, `armhost plan --output` and `armsim-device serve` on a python-can bus need none.
     results = json.loads(run_python(WITHOUT_POSIX, cwd=tmp_path))
     assert results["loaded"] == []
-    for name in ("run", "plan", "serve"):
+    for name in ("run", "run serial", "plan", "serve"):
         assert results[name][0] == 0, results[name]
     paths = json.loads(results["run"][1])["paths"]
     assert [p["method"] for p in paths] == ["linear"] and paths[0]["applied"] == paths[0]["setpoints"]
@@ -288,7 +288,8 @@ def test_default_paths_run_without_the_posix_only_modules(tmp_path: Path) -> Non
     written = tmp_path / "plan.json"
     assert json.loads(written.read_text(encoding="utf-8")) == json.loads(results["plan"][1])
     assert "stopped after 50 ticks" in results["serve"][1]
-    for name in ("run on a pty", "serve on a pty", "slcan on a pty"):  # what needs a pty says so
+    assert json.loads(results["run serial"][1])["paths"] == paths  # the same run on either link
+    for name in ("serve on a pty", "slcan on a pty"):  # what needs a pty says so
         code, _, err = results[name]
         assert code == 1 and err.count("\n") == 1, results[name]
         assert err.startswith("error: a pseudo-terminal (pty) needs a POSIX system"), err

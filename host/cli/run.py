@@ -88,7 +88,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "--transport",
         choices=("can", "serial"),
         default="can",
-        help="link to the in-process controller: python-can virtual bus or serial on a pty (default: can); "
+        help="link to the in-process controller: python-can virtual bus or the serial framing on a socket "
+        "pair (default: can); "
         "--serial or a CAN bus (-i/-c…) streams to an external controller instead",
     )
     parser.add_argument(
