@@ -98,6 +98,39 @@ int board_uart_get(enum board_uart uart)
     return (int)(UART_DATA(base) & 0xFFu);
 }
 
+void board_listen(void)
+{
+    __asm__ volatile("cpsid i" ::: "memory"); /* PRIMASK: no handler runs; a pending IRQ still wakes WFI */
+    UART_CTRL(UART0_BASE) |= UART_CTRL_RX_IRQ_ENABLE;
+    UART_CTRL(UART1_BASE) |= UART_CTRL_RX_IRQ_ENABLE;
+    nvic_enable(UART0_RX_IRQ);
+    nvic_enable(UART1_RX_IRQ);
+}
+
+void board_wait_for_bytes(void)
+{
+    UART_INTCLEAR(UART0_BASE) = UART_INT_RX;
+    UART_INTCLEAR(UART1_BASE) = UART_INT_RX;
+    NVIC_ICPR(0) = (1u << UART0_RX_IRQ) | (1u << UART1_RX_IRQ);
+    /* a byte that came before the pending bits were cleared raised no new request: look first */
+    if ((UART_STATE(UART0_BASE) & UART_STATE_RX_FULL) == 0u && (UART_STATE(UART1_BASE) & UART_STATE_RX_FULL) == 0u) {
+        __asm__ volatile("wfi" ::: "memory");
+    }
+}
+
+void board_cycles_start(void)
+{
+    SYST_CSR = 0u;
+    SYST_RVR = SYST_MASK;
+    SYST_CVR = 0u; /* any write clears it; it reloads on the next clock */
+    SYST_CSR = SYST_CSR_ENABLE | SYST_CSR_CLKSOURCE;
+}
+
+uint32_t board_cycles(void)
+{
+    return (SYST_MASK - SYST_CVR) & SYST_MASK; /* counts up, mod 2^24 */
+}
+
 void board_wait_for_interrupt(void)
 {
     __asm__ volatile("wfi" ::: "memory");

@@ -8,7 +8,12 @@
 enum board_uart { BOARD_UART_PROTOCOL = 0, BOARD_UART_PLANT = 1 };
 
 /* Exit statuses reported through semihosting. */
-enum board_exit_status { BOARD_EXIT_OK = 0, BOARD_EXIT_FAULT = 3 };
+enum board_exit_status {
+    BOARD_EXIT_OK = 0,
+    BOARD_EXIT_FAULT = 3, /* a fault, refused constants, a tick the ISR refused */
+    BOARD_EXIT_PLANT = 4  /* processor in the loop: a frame from the plant that does not parse, or a
+                             configuration the device refuses */
+};
 
 /* UART0 and UART1 at `baud` (8N1, polled: TX and RX enabled, their interrupts off); Timer0 stopped. */
 void board_init(uint32_t baud);
@@ -29,6 +34,17 @@ int board_uart_get(enum board_uart uart);
 
 /* Sleep until an interrupt. */
 void board_wait_for_interrupt(void);
+
+/* Processor in the loop: from now on no interrupt handler runs (PRIMASK), and a byte arriving on
+ * either UART wakes board_wait_for_bytes, which sleeps until one has unless one is already there. */
+void board_listen(void);
+void board_wait_for_bytes(void);
+
+/* The processor clock's cycles, counting up mod 2^24 from board_cycles_start (SysTick). In QEMU with
+ * -icount shift=3 an instruction takes 8 ns of the 40 ns cycle of the 25 MHz clock: a count is five
+ * instructions. */
+void board_cycles_start(void);
+uint32_t board_cycles(void);
 
 /* End the run, reporting `status` to the debugger or emulator through semihosting
  * (SYS_EXIT_EXTENDED). Without a semihosting host the BKPT faults and the core locks up. */

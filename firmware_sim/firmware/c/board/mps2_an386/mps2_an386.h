@@ -41,6 +41,8 @@
 #define UART_STATE_RX_OVERRUN (1u << 3)
 #define UART_CTRL_TX_ENABLE (1u << 0)
 #define UART_CTRL_RX_ENABLE (1u << 1)
+#define UART_CTRL_RX_IRQ_ENABLE (1u << 3)
+#define UART_INT_RX (1u << 1)
 #define UART0_RX_IRQ 0u
 #define UART0_TX_IRQ 1u
 #define UART1_RX_IRQ 2u
@@ -50,5 +52,13 @@
 #define NVIC_ISER(n) MPS2_REG(0xE000E100u + 4u * (n)) /* write 1: enable IRQ 32n + bit */
 #define NVIC_ICPR(n) MPS2_REG(0xE000E280u + 4u * (n)) /* write 1: clear pending */
 #define MPS2_IRQS 32u /* external interrupts of the AN386 image */
+
+/* SysTick: a 24-bit down-counter at the processor clock (CLKSOURCE 1), here the 25 MHz SYSCLK. */
+#define SYST_CSR MPS2_REG(0xE000E010u)
+#define SYST_RVR MPS2_REG(0xE000E014u)
+#define SYST_CVR MPS2_REG(0xE000E018u)
+#define SYST_CSR_ENABLE (1u << 0)
+#define SYST_CSR_CLKSOURCE (1u << 2)
+#define SYST_MASK 0x00FFFFFFu
 
 #endif

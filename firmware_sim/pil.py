@@ -1,0 +1,450 @@
+"""Processor in the loop: the firmware image on QEMU's ``mps2-an386`` (an emulated Cortex-M4), the
+plant in this process.
+
+:class:`Emulator` starts ``qemu-system-arm`` with the image (``make image``) under ``-icount
+shift=3,align=off,sleep=off``, its two UARTs on loopback sockets it connects to (127.0.0.1 only):
+UART1 is the plant link, UART0 the protocol. :class:`PilDevice` is the rig's
+:class:`~firmware_sim.rig.Device` on the plant link, so ``Rig.attach(PilDevice(...))`` makes a rig
+built without a link the plant of the emulated MCU; it exchanges one frame each way a tick
+(docs/PIL.md). :class:`ProtocolRelay` presents UART0 to the host as a pty (the bytes pass
+untouched; what the pty has no room for is dropped, as a line nobody reads).
+
+The firmware ticks on each sensor frame, so emulated time and the plant's cannot drift apart;
+only the protocol's bytes arrive when they arrive, as on the pty of ``serve --serial pty``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import socket
+import subprocess
+import threading
+import time
+from array import array
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from firmware_sim.errors import SimConfigError
+from firmware_sim.rig import Rig
+from protocol.messages import DeviceState, FaultFlags
+from protocol.session import DeviceConfig
+from protocol.transport.budget import ReceiveBudget
+from protocol.transport.pty import PtyPort
+
+__all__ = [
+    "QEMU_PACKAGE",
+    "Emulator",
+    "PilDevice",
+    "PilError",
+    "PilStats",
+    "ProtocolRelay",
+    "default_image",
+    "find_qemu",
+]
+
+QEMU_PACKAGE = "qemu-system-arm"
+ROOT = Path(__file__).resolve().parents[1]
+PIL_VERSION = 1
+INSTRUCTIONS_PER_CYCLE = 5
+"""``-icount shift=3``: an instruction is 2³ ns of emulated time, a cycle of the 25 MHz clock 40 ns,
+so SysTick counts once every five instructions (the count is exact to five instructions)."""
+
+# docs/PIL.md: the first byte of a frame
+CONFIG, EXIT, MAIN_LOOP, ADC, READINGS_SHIFT = 0x80, 0x40, 0x01, 0x02, 2
+READY, CONFIGURED, TICK, ENABLED, STATUS, REFUSED = 0x52, 0x4B, 0x80, 0x04, 0x08, 0x10
+CONFIG_REFUSALS = {1: "a frame it could not read", 2: "the session's configuration or limits", 3: "the link"}
+EXIT_STATUS = {3: "a fault (a refused tick or constants)", 4: "a plant frame it could not read"}
+
+
+class PilError(SimConfigError):
+    """The emulator or the image failed: it would not start, it exited, or it answered nonsense."""
+
+
+def find_qemu() -> str | None:
+    """The path of ``qemu-system-arm``, or ``None`` (Debian package qemu-system-arm)."""
+    return shutil.which("qemu-system-arm")
+
+
+def default_image() -> Path:
+    """The image ``make image`` builds, built first when this is a source tree without it."""
+    elf = ROOT / "build" / "mps2_an386" / "firmware.elf"
+    if not elf.exists() and (ROOT / "Makefile").exists() and shutil.which("arm-none-eabi-gcc"):
+        subprocess.run(
+            ["make", "--no-print-directory", "-s", "image"], cwd=ROOT, check=False, capture_output=True
+        )
+    if not elf.exists():
+        raise PilError(
+            f"no firmware image at {elf}: run 'make image' (it needs the Debian package gcc-arm-none-eabi)"
+        )
+    return elf
+
+
+def _zigzag(value: int) -> int:
+    return 2 * value if value >= 0 else -2 * value - 1
+
+
+def _varint(value: int, out: bytearray) -> None:
+    while value >= 0x80:
+        out.append((value & 0x7F) | 0x80)
+        value >>= 7
+    out.append(value)
+
+
+def _signed(value: int, out: bytearray) -> None:
+    _varint(_zigzag(value), out)
+
+
+class _Reader:
+    def __init__(self, data: bytes) -> None:
+        self.data, self.at = data, 0
+
+    def u8(self) -> int:
+        self.at += 1
+        return self.data[self.at - 1]
+
+    def varint(self) -> int:
+        value = shift = 0
+        while True:
+            byte = self.u8()
+            value |= (byte & 0x7F) << shift
+            if byte < 0x80:
+                return value
+            shift += 7
+
+    def signed(self) -> int:
+        z = self.varint()
+        return -(z >> 1) - 1 if z & 1 else z >> 1
+
+
+class Emulator:
+    """``qemu-system-arm -M mps2-an386`` running ``image``, its UART0 (protocol) and UART1 (plant)
+    on loopback sockets. ``startup_s`` is the time from starting QEMU to the firmware's first frame.
+    Raises :class:`PilError` where QEMU is missing, or the image does not announce itself."""
+
+    def __init__(self, image: Path, *, timeout: float = 20.0) -> None:
+        qemu = find_qemu()
+        if qemu is None:
+            raise PilError(f"qemu-system-arm not found: install the Debian package {QEMU_PACKAGE}")
+        listeners = [socket.create_server(("127.0.0.1", 0)) for _ in range(2)]
+        ports = [s.getsockname()[1] for s in listeners]
+        self.command = [
+            qemu, "-M", "mps2-an386", "-nographic", "-monitor", "none", "-nodefaults",
+            "-icount", "shift=3,align=off,sleep=off",
+            "-semihosting-config", "enable=on,target=native",
+            "-serial", f"tcp:127.0.0.1:{ports[0]},nodelay=on",
+            "-serial", f"tcp:127.0.0.1:{ports[1]},nodelay=on",
+            "-kernel", str(image),
+        ]  # fmt: skip
+        began = time.perf_counter()
+        self.proc = subprocess.Popen(self.command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE)  # fmt: skip
+        try:
+            conns = []
+            for listener in listeners:
+                listener.settimeout(timeout)
+                try:
+                    conn, _ = listener.accept()
+                except TimeoutError:
+                    raise PilError(
+                        f"qemu-system-arm did not connect its UARTs within {timeout:g} s"
+                    ) from None
+                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                conns.append(conn)
+            self.protocol, self.plant = conns
+            self.plant.settimeout(timeout)
+            self._buffer = bytearray()
+            ready = self.receive()
+            self.startup_s = time.perf_counter() - began
+            if len(ready) != 3 or ready[0] != READY or ready[1] != PIL_VERSION:
+                raise PilError(f"the image announced {ready.hex()}, not processor in the loop v{PIL_VERSION}")
+            self.joints = ready[2]
+        except BaseException:
+            self.close()
+            raise
+        finally:
+            for listener in listeners:
+                listener.close()
+
+    def send(self, frame: bytes) -> None:
+        """One frame on the plant link (its length byte is added here)."""
+        self.plant.sendall(bytes((len(frame),)) + frame)
+
+    def receive(self) -> bytes:
+        """The next frame the firmware sends on the plant link."""
+        buf = self._buffer
+        while not buf or len(buf) < 1 + buf[0]:
+            try:
+                chunk = self.plant.recv(4096)
+            except TimeoutError:
+                raise PilError("the emulated MCU stopped answering on its plant link") from None
+            if not chunk:
+                raise PilError(f"the emulated MCU ended: {self._ended()}")
+            buf += chunk
+        n = buf[0]
+        frame = bytes(buf[1 : 1 + n])
+        del buf[: 1 + n]
+        return frame
+
+    def _ended(self) -> str:
+        try:
+            status = self.proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            return "its plant link closed"
+        err = (self.proc.stderr.read() if self.proc.stderr else b"").decode(errors="replace").strip()
+        what = EXIT_STATUS.get(status, f"exit status {status}")
+        return what + (f" ({err.splitlines()[-1]})" if err else "")
+
+    def exit(self, timeout: float = 5.0) -> int | None:
+        """Ask the firmware to end the run (semihosting exit); its exit status, or ``None``."""
+        try:
+            self.send(bytes((EXIT,)))
+            return self.proc.wait(timeout=timeout)
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+
+    def close(self) -> None:
+        for name in ("protocol", "plant"):
+            conn = getattr(self, name, None)
+            if conn is not None:
+                conn.close()
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait()
+        for stream in (self.proc.stdout, self.proc.stderr):
+            if stream is not None:
+                stream.close()
+
+
+@dataclass(frozen=True, slots=True)
+class PilStats:
+    """Instructions of the firmware's control ISR and main loop per tick, from the emulator
+    (SysTick at the processor clock, five instructions a count: :data:`INSTRUCTIONS_PER_CYCLE`)."""
+
+    ticks: int
+    isr_mean: float
+    isr_max: int
+    isr_worst_tick: int
+    main_mean: float
+    main_max: int
+    main_worst_tick: int
+
+    def line(self) -> str:
+        return (
+            f"instructions per ISR mean {self.isr_mean:.0f} max {self.isr_max} (tick {self.isr_worst_tick}); "
+            f"per main loop mean {self.main_mean:.0f} max {self.main_max} (tick {self.main_worst_tick}); "
+            f"over {self.ticks} ticks (SysTick, -icount shift=3: to {INSTRUCTIONS_PER_CYCLE} instructions)"
+        )
+
+
+class PilDevice:
+    """The rig's :class:`~firmware_sim.rig.Device` on the emulated MCU's plant link.
+
+    ``sense`` gives the encoder counts of the plant as they are now: after a tick's main loop they
+    are the next tick's, so each tick is one exchange (the main loop's inputs and the next ISR's
+    counts out, the next duties and the device's state back) and the state the rig reads after
+    :meth:`main_loop` is the firmware's after it. Raises :class:`PilError` for a configuration the
+    firmware refuses and when the emulator fails."""
+
+    def __init__(
+        self,
+        emulator: Emulator,
+        rig: Rig,
+        config: DeviceConfig,
+        *,
+        seed: int,
+        budget: ReceiveBudget,
+        sense: Callable[[], list[int]],
+    ) -> None:
+        self.emulator, self.sense = emulator, sense
+        info = rig.joint_info()
+        frame = bytearray((CONFIG,))
+        frame += config.node_id.to_bytes(1, "little") + config.joint_count.to_bytes(1, "little")
+        for value in (config.fifo_depth, config.control_rate_hz, config.watchdog_ticks,
+                      config.host_timeout_ticks, config.heartbeat_ticks):  # fmt: skip
+            frame += value.to_bytes(2, "little")
+        frame += bytes((0, config.node_id)) + seed.to_bytes(2, "little")
+        for value in (budget.per_tick, budget.capacity, rig.config.telemetry_ticks):
+            frame += value.to_bytes(2, "little")
+        frame += rig.adc_range_counts.to_bytes(4, "little", signed=True) + bytes((rig.adc_shift,))
+        self._counts = list(sense())
+        for count in self._counts:
+            frame += count.to_bytes(4, "little", signed=True)
+        frame += info.encode()
+        emulator.send(bytes(frame))
+        answer = emulator.receive()
+        if len(answer) != 2 or answer[0] != CONFIGURED:
+            raise PilError(f"the emulated MCU answered its configuration with {answer.hex()}")
+        if answer[1] != 0:
+            raise PilError(
+                f"the firmware refused its configuration: {CONFIG_REFUSALS.get(answer[1], answer[1])}"
+            )
+        self._readings: list[tuple[int, int, int, int]] = []
+        self._duties: list[int] | None = None  # the next ISR's, answered with the last main loop
+        self._next_counts: list[int] = []
+        self._enabled = False
+        self._state = DeviceState.DISABLED
+        self._faults = self._taken = self._streams = self._dropped = 0
+        self.tick = 0  # ISRs run
+        self.isr_cycles = array("I")
+        self.main_cycles = array("I")
+        self.exchanges = 0
+        self.refused = 0
+
+    # the Device protocol
+    @property
+    def enabled(self) -> bool:
+        return self._enabled
+
+    @property
+    def rx_dropped(self) -> int:
+        return self._dropped
+
+    @property
+    def state(self) -> DeviceState:
+        return self._state
+
+    @property
+    def faults(self) -> FaultFlags:
+        return FaultFlags(self._faults)
+
+    @property
+    def taken(self) -> int:
+        return self._taken
+
+    @property
+    def streams_ended(self) -> int:
+        return self._streams
+
+    def isr(self, counts: list[int], /) -> Sequence[int]:
+        if self._duties is None:  # the first tick: no main loop before it
+            self._exchange(bytearray((0,)), list(counts))
+        elif counts != self._next_counts:
+            raise PilError(f"the plant's encoders moved between its main loop and the ISR: {counts}")
+        duties, self._duties = self._duties, None
+        assert duties is not None
+        self.tick += 1
+        return duties
+
+    def analyzer(self, power: int, energy: int, power_range: int, flags: int, /) -> None:
+        self._readings.append((power, energy, power_range, flags))
+
+    def main_loop(self, adc_counts: Sequence[int] | None, /) -> None:
+        readings = self._readings
+        while len(readings) > 7:  # at most 7 a frame: the rest go with an extra exchange's main loop
+            raise PilError("more than 7 analyzer readings in a tick")
+        frame = bytearray(
+            (MAIN_LOOP | (ADC if adc_counts is not None else 0) | len(readings) << READINGS_SHIFT,)
+        )
+        if adc_counts is not None:
+            for n in adc_counts:
+                _signed(n, frame)
+        for power, energy, power_range, flags in readings:
+            _signed(power, frame)
+            _signed(energy, frame)
+            _varint(power_range, frame)
+            frame.append(flags)
+        readings.clear()
+        self._exchange(frame, list(self.sense()))
+
+    def _exchange(self, frame: bytearray, counts: list[int]) -> None:
+        for now, before in zip(counts, self._counts, strict=True):
+            _signed(now - before, frame)
+        self._counts = self._next_counts = counts
+        self.emulator.send(bytes(frame))
+        r = _Reader(self.emulator.receive())
+        flags = r.u8()
+        if not flags & TICK:
+            raise PilError(f"the emulated MCU answered a tick with {r.data.hex()}")
+        self._duties = [r.signed() for _ in range(3)]
+        isr, main = r.varint(), r.varint()
+        self.isr_cycles.append(isr)
+        if frame[0] & MAIN_LOOP:
+            self.main_cycles.append(main)
+        if flags & STATUS:
+            self._faults, self._taken, self._streams, self._dropped = (r.varint() for _ in range(4))
+        self._state = DeviceState(flags & 3)
+        self._enabled = bool(flags & ENABLED)
+        self.refused += bool(flags & REFUSED)
+        self.exchanges += 1
+
+    def stats(self) -> PilStats:
+        """The instructions each ISR and main loop took so far (ticks count from 0)."""
+        k = INSTRUCTIONS_PER_CYCLE
+        isr, main = self.isr_cycles[: self.tick], self.main_cycles[: self.tick]
+        worst_isr = max(range(len(isr)), key=isr.__getitem__, default=0)
+        worst_main = max(range(len(main)), key=main.__getitem__, default=0)
+        return PilStats(
+            len(isr),
+            k * sum(isr) / max(1, len(isr)),
+            k * (isr[worst_isr] if isr else 0),
+            worst_isr,
+            k * sum(main) / max(1, len(main)),
+            k * (main[worst_main] if main else 0),
+            worst_main,
+        )
+
+
+class ProtocolRelay:
+    """The firmware's protocol UART (a socket to QEMU) presented as a new pty, ``slave_path``: one
+    thread a direction, the bytes untouched; what the pty has no room for (nobody reading) is
+    dropped and counted in ``dropped``, as the rig's own pty does."""
+
+    def __init__(self, conn: socket.socket) -> None:
+        self.conn = conn
+        self.port = PtyPort()
+        self.slave_path = self.port.slave_path
+        self._stop = threading.Event()
+        self._threads = [
+            threading.Thread(target=self._to_host, daemon=True, name="uart0-to-host"),
+            threading.Thread(target=self._to_device, daemon=True, name="uart0-to-device"),
+        ]
+        for thread in self._threads:
+            thread.start()
+
+    @property
+    def dropped(self) -> int:
+        return self.port.dropped
+
+    def _to_host(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self.conn.recv(65536)
+            except OSError:
+                return
+            if not data:
+                return
+            try:
+                self.port.write(data)
+            except OSError:
+                return
+
+    def _to_device(self) -> None:
+        import select
+
+        fd = self.port.fileno()
+        while not self._stop.is_set():
+            try:
+                ready, _, _ = select.select([fd], [], [], 0.1)
+                if not ready:
+                    continue
+                data = os.read(fd, 65536)
+            except BlockingIOError:
+                continue
+            except OSError:
+                return
+            if data:
+                try:
+                    self.conn.sendall(data)
+                except OSError:
+                    return
+
+    def close(self) -> None:
+        self._stop.set()
+        with contextlib.suppress(OSError):
+            self.conn.shutdown(socket.SHUT_RDWR)
+        for thread in self._threads:
+            thread.join(timeout=2)
+        self.port.close()
