@@ -15,9 +15,16 @@ process of its own, behind the kind of port real hardware presents.
 ``--firmware c`` (the default where it is built) runs the C firmware, ``--firmware python`` the
 Python model it is held to bit for bit; the start-up line says which runs.
 
-``--realtime`` (the default) paces the 1 kHz control interrupt by the wall clock; ``--lockstep``
-runs ticks as fast as possible. A status line is printed every ``--status-every`` seconds and the
-timing statistics on exit (SIGINT or SIGTERM, or after ``--duration``). It opens no network socket.
+``--target qemu`` runs the firmware image itself on QEMU's emulated Cortex-M4 (``mps2-an386``,
+``make image``; the Debian package qemu-system-arm), the plant in this process, one frame each way
+on its second UART every tick (docs/PIL.md): a processor in the loop. Its protocol UART is presented
+as a pty (``--serial pty``, the default there), and it runs in lockstep unless ``--realtime``; on
+exit it adds the instructions per ISR the emulator saw and QEMU's start-up time.
+
+``--realtime`` (the default but for ``--target qemu``) paces the 1 kHz control interrupt by the
+wall clock; ``--lockstep`` runs ticks as fast as possible. A status line is printed every
+``--status-every`` seconds and the timing statistics on exit (SIGINT or SIGTERM, or after
+``--duration``). It opens no network socket (``--target qemu``: only to QEMU, on 127.0.0.1).
 """
 
 from __future__ import annotations
@@ -28,18 +35,22 @@ import signal
 import threading
 import time
 from collections.abc import Sequence
+from pathlib import Path
 from types import FrameType
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
 from firmware_sim.analyzer import AnalyzerConfig
 from firmware_sim.errors import SimConfigError
 from firmware_sim.firmware.native import DEFAULT_FIRMWARE, FIRMWARES
 from firmware_sim.rig import Pacer, Rig, RigConfig, check_initial_pose
 from protocol.errors import ProtocolError
-from protocol.robot import load_robot
+from protocol.robot import Robot, load_robot
 from protocol.session import DeviceConfig
 from protocol.transport.base import Transport
 from protocol.transport.options import LinkOptions, add_link_arguments, link_options
+
+if TYPE_CHECKING:
+    from firmware_sim.pil import Emulator, PilDevice, ProtocolRelay
 
 __all__ = ["main"]
 
@@ -89,11 +100,27 @@ def build_parser() -> argparse.ArgumentParser:
         "--realtime",
         dest="realtime",
         action="store_true",
-        default=True,
-        help="pace the control interrupt by the wall clock (default)",
+        default=None,
+        help="pace the control interrupt by the wall clock (default, but for --target qemu)",
     )
     pace.add_argument(
-        "--lockstep", dest="realtime", action="store_false", help="run ticks as fast as possible"
+        "--lockstep",
+        dest="realtime",
+        action="store_false",
+        help="run ticks as fast as possible (the default for --target qemu)",
+    )
+    serve.add_argument(
+        "--target",
+        choices=("rig", "qemu"),
+        default="rig",
+        help="rig: the firmware in this process (default); qemu: the firmware image on QEMU's "
+        "mps2-an386, processor in the loop (docs/PIL.md)",
+    )
+    serve.add_argument(
+        "--image",
+        metavar="ELF",
+        default=None,
+        help="--target qemu: the image (default: build/mps2_an386/firmware.elf, built by make image)",
     )
     serve.add_argument("--robot", metavar="FILE", default=None, help="robot description TOML")
     serve.add_argument(
@@ -162,6 +189,10 @@ def open_link(options: LinkOptions, rate_hz: int) -> tuple[Transport, str]:
 
 def serve_command(args: argparse.Namespace) -> int:
     link = link_options(args)
+    if args.target == "qemu":
+        return serve_qemu(args, link)
+    if args.realtime is None:
+        args.realtime = True
     if link.kind is None:
         raise SimConfigError(
             "a link is needed: --serial pty|URL, or a python-can bus (-i slcan -c pty, -i INTERFACE -c "
@@ -169,16 +200,7 @@ def serve_command(args: argparse.Namespace) -> int:
         )
     node = link.node_id
     robot = load_robot(args.robot)
-    try:
-        t0, t1, t2 = (float(v) for v in args.initial.split(","))
-    except ValueError:
-        raise SimConfigError(
-            f"--initial: expected 'θ0,θ1,θ2' in degrees (base yaw, shoulder, elbow), got {args.initial!r}"
-        ) from None
-    try:
-        check_initial_pose(robot, (t0, t1, t2))
-    except SimConfigError as exc:
-        raise SimConfigError(f"--initial: {exc}") from None
+    t0, t1, t2 = _pose(args, robot)
     if args.telemetry_every is None:
         args.telemetry_every = SERIAL_TELEMETRY_TICKS if link.kind == "serial" else CAN_TELEMETRY_TICKS
     if args.telemetry_every < 1:
@@ -240,8 +262,142 @@ def serve_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def _pose(args: argparse.Namespace, robot: Robot) -> tuple[float, float, float]:
+    try:
+        t0, t1, t2 = (float(v) for v in args.initial.split(","))
+    except ValueError:
+        raise SimConfigError(
+            f"--initial: expected 'θ0,θ1,θ2' in degrees (base yaw, shoulder, elbow), got {args.initial!r}"
+        ) from None
+    try:
+        check_initial_pose(robot, (t0, t1, t2))
+    except SimConfigError as exc:
+        raise SimConfigError(f"--initial: {exc}") from None
+    return t0, t1, t2
+
+
+def serve_qemu(args: argparse.Namespace, link: LinkOptions) -> int:
+    """``serve --target qemu``: the image on the emulator, this process its plant (docs/PIL.md)."""
+    from firmware_sim.pil import Emulator, PilDevice, ProtocolRelay, default_image
+    from protocol.crc import crc16_seed
+    from protocol.messages import SCHEMA_FINGERPRINT
+    from protocol.transport.budget import ReceiveBudget
+
+    if link.kind == "can" or (link.kind == "serial" and link.serial != "pty") or args.log:
+        raise SimConfigError(
+            "--target qemu: the image's protocol UART is presented as a pty (--serial pty, the default); "
+            "no CAN link or bus log"
+        )
+    if args.firmware != DEFAULT_FIRMWARE and args.firmware != "c":
+        raise SimConfigError("--target qemu runs the C firmware's image: --firmware python does not apply")
+    robot = load_robot(args.robot)
+    t0, t1, t2 = _pose(args, robot)
+    telemetry = SERIAL_TELEMETRY_TICKS if args.telemetry_every is None else args.telemetry_every
+    if telemetry < 1:
+        raise SimConfigError("--telemetry-every: must be at least 1")
+    if not (math.isfinite(args.status_every) and args.status_every >= 0):
+        raise SimConfigError(f"--status-every: expected seconds ≥ 0, got {args.status_every:g}")
+    if not args.duration > 0:
+        raise SimConfigError(f"--duration: expected seconds > 0, got {args.duration:g}")
+    realtime = bool(args.realtime)
+    config = RigConfig(
+        initial_deg=(t0, t1, t2),
+        telemetry_ticks=telemetry,
+        device=DeviceConfig(node_id=link.node_id),
+        analyzer=AnalyzerConfig(keep_readings=round(60 / AnalyzerConfig().update_interval_s)),
+    )
+    rig = Rig(robot, None, config)
+    if rig.k != _image_constants(robot):
+        raise SimConfigError(
+            "--target qemu: the image is built with the default robot's constants at 1000 Hz "
+            "(fw_constants_default.h); this robot's differ"
+        )
+    emulator = Emulator(Path(args.image) if args.image else default_image())
+    relay: ProtocolRelay | None = None
+    try:
+        budget = ReceiveBudget.serial(link.baudrate, config.rate_hz)
+        device = PilDevice(
+            emulator,
+            rig,
+            config.device,
+            seed=crc16_seed(SCHEMA_FINGERPRINT),
+            budget=budget,
+            sense=lambda: rig.encoders.read(rig.state[:3]),
+        )
+        rig.attach(device)
+        relay = ProtocolRelay(emulator.protocol)
+        return _serve_loop(
+            args, rig, config, f"serial: {relay.slave_path}", realtime, device, emulator, relay
+        )
+    finally:
+        if relay is not None:
+            relay.close()
+        emulator.close()
+
+
+def _image_constants(robot: Robot) -> object:
+    from firmware_sim.firmware.constants import build_constants
+
+    return build_constants(robot, robot.actuator, rate_hz=1000)
+
+
+def _serve_loop(
+    args: argparse.Namespace,
+    rig: Rig,
+    config: RigConfig,
+    where: str,
+    realtime: bool,
+    device: PilDevice,
+    emulator: Emulator,
+    relay: ProtocolRelay,
+) -> int:
+    stop = [False]
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop[0] = True
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, on_signal)
+        signal.signal(signal.SIGINT, on_signal)
+    robot = rig.robot
+    print(where, flush=True)
+    print(
+        f"controller node {config.device.node_id} at {config.rate_hz} Hz, "
+        f"{'realtime' if realtime else 'lockstep'}, robot {robot.name}, actuator {robot.actuator.name}, "
+        f"firmware C image on qemu-system-arm mps2-an386 (processor in the loop; started in "
+        f"{emulator.startup_s:.2f} s), telemetry every {config.telemetry_ticks} ticks",
+        flush=True,
+    )
+    pacer = Pacer(config.rate_hz)
+    began = time.perf_counter()
+    next_status = began + args.status_every if args.status_every > 0 else math.inf
+    ticks = math.inf if math.isinf(args.duration) else round(args.duration * config.rate_hz)
+    k = 0
+    while not stop[0] and k < ticks:
+        if realtime:
+            pacer.wait(k)
+        rig.step()
+        k += 1
+        if k % 50 == 0 and time.perf_counter() >= next_status:
+            next_status += args.status_every
+            print(status(rig, pacer if realtime else None, time.perf_counter() - began), flush=True)
+    elapsed = time.perf_counter() - began
+    print(
+        f"stopped after {k} ticks ({k / config.rate_hz:.2f} s simulated in {elapsed:.2f} s, "
+        f"{k / max(elapsed, 1e-9):.0f} ticks/s)",
+        flush=True,
+    )
+    if realtime:
+        print("timing: " + pacer.stats().line(), flush=True)
+    print("emulator: " + device.stats().line() + f"; QEMU started in {emulator.startup_s:.3f} s", flush=True)
+    if relay.dropped:
+        print(f"protocol pty: {relay.dropped} bytes dropped while nobody read", flush=True)
+    emulator.exit()
+    return 0
+
+
 def status(rig: Rig, pacer: Pacer | None, elapsed: float) -> str:
-    ep = rig.endpoint
+    ep = rig.endpoint if rig.endpoint is not None else rig.device
     assert ep is not None
     line = (
         f"t={elapsed:7.2f} s tick {rig.tick} {ep.state.name} faults {ep.faults.names()} "

@@ -140,7 +140,7 @@ class Emulator:
         ]  # fmt: skip
         began = time.perf_counter()
         self.proc = subprocess.Popen(self.command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE)  # fmt: skip
+                                     stderr=subprocess.PIPE, start_new_session=True)  # fmt: skip
         try:
             conns = []
             for listener in listeners:
