@@ -1,0 +1,409 @@
+"""The rig's device side with the C firmware against the Python model, on the same move, in one run.
+
+    python bench/bench_device.py [--repeats N] [--atlas-moves N] [--json]
+    python bench/bench_device.py --differential TICKS [--seed S]
+
+The move is the issue's (``armhost run --start 0,0 --goal 90,0 --compare linear``, in process): each
+firmware runs it ``--repeats`` times on each link (virtual CAN, and serial over a socket pair), alternating,
+and the best run of each is reported. "Device side" is everything the controller does in a tick:
+
+- the C firmware: :meth:`NativeDevice.isr` and :meth:`NativeDevice.main_loop` (the ISR, the link's
+  one look, the session, the framing or CAN mapping, Telemetry, the writes) and the analyzer's
+  readings handed to it;
+- the Python model: the ISR, ``Rig._main_loop`` (DeviceEndpoint, the transport's parsing, Telemetry,
+  the encoding, the writes) and ``Rig._publish``.
+
+The plant (arm, motors, analyzer, the current sensor) and the host are outside it. Both sides make
+the same link operations (the bench checks; they put the same bytes on the wire, frame for frame:
+tests/test_firmware_c_device.py), so the link's own time — python-can's
+``VirtualBus`` ``send`` and ``recv``, or the socket pair's look, read and write — is the same on both: it is
+measured by replaying the recorded operations on a fresh link of the same kind (unwrapped, in
+chunks, best of ``--repeats``) and given apart; "device side" is what remains. Then the atlas's
+seconds per move: the first ``--atlas-moves`` moves of ``armhost atlas --seed 1`` (the default
+methods and deadline, on CAN) through :func:`host.atlas.engine.move_rows` with each firmware, in one
+process, and the rows compared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import platform
+import sys
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import can.interfaces.virtual
+
+import firmware_sim.rig as rig_module
+from firmware_sim.firmware import native_protocol
+from protocol.transport.socketpair import SocketPort, socket_pair
+
+MOVE = ["run", "--start", "0,0", "--goal", "90,0", "--compare", "linear", "--json"]
+
+
+class Clock:
+    """Seconds spent inside the device side's calls (the plant's ADC reading within them apart),
+    and, when ``log`` is given, the link operations they made, in order."""
+
+    def __init__(self, log: list[tuple[str, Any]] | None = None) -> None:
+        self.device = 0.0
+        self.plant = 0.0
+        self.depth = 0
+        self.ticks = 0
+        self.log = log
+
+    def device_call(self, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            if self.depth:
+                return fn(*args, **kwargs)
+            self.depth += 1
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.device += time.perf_counter() - t0
+                self.depth -= 1
+
+        return timed
+
+    def plant_call(self, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            if self.depth != 1:
+                return fn(*args, **kwargs)
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.plant += time.perf_counter() - t0
+
+        return timed
+
+    def logged(self, kind: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        """``fn`` with each call the device side makes recorded (the host's are not)."""
+
+        def inner(*args: Any, **kwargs: Any) -> Any:
+            if self.depth != 1:
+                return fn(*args, **kwargs)
+            self.depth += 1
+            try:
+                result = fn(*args, **kwargs)
+            finally:
+                self.depth -= 1
+            if self.log is not None:
+                self.log.append((kind, _operand(kind, args, result)))
+            return result
+
+        return inner
+
+
+def _operand(kind: str, args: tuple[Any, ...], result: Any) -> Any:
+    if kind == "recv":  # what the bus returned
+        return None if result is None else (result.arbitration_id, bytes(result.data), result.is_extended_id)
+    if kind == "send":
+        message = args[1]
+        return message.arbitration_id, bytes(message.data)
+    if kind == "read":
+        return bytes(result)
+    if kind == "write":
+        return bytes(args[1])
+    return result  # in_waiting
+
+
+@contextlib.contextmanager
+def patched(clock: Clock) -> Iterator[None]:
+    """Time the device side of every Rig built in the block (see the module doc); with
+    ``clock.log``, also record the link operations it makes."""
+    saved: list[tuple[Any, str, Any]] = []
+
+    def patch(owner: Any, name: str, wrap: Callable[[Callable[..., Any]], Callable[..., Any]]) -> None:
+        original = owner.__dict__[name]
+        saved.append((owner, name, original))
+        setattr(owner, name, wrap(original))
+
+    init = rig_module.Rig.__init__
+
+    def rig_init(self: rig_module.Rig, *args: Any, **kwargs: Any) -> None:
+        init(self, *args, **kwargs)
+        if self.device is not None:
+            self.device.isr = clock.device_call(self.device.isr)
+        else:
+            isr = self.controller.isr
+            self.controller.isr = clock.device_call(isr)  # type: ignore[method-assign]
+        self.step = _counting(self.step, clock)  # type: ignore[method-assign]
+
+    patch(rig_module.Rig, "__init__", lambda _original: rig_init)
+    patch(rig_module.Rig, "_main_loop", clock.device_call)
+    patch(rig_module.Rig, "_publish", clock.device_call)
+    patch(rig_module.Rig, "_adc", clock.plant_call)  # the current sensor: the plant's, on both sides
+    patch(native_protocol.NativeDevice, "main_loop", clock.device_call)
+    if clock.log is not None:  # the link's own operations: python-can's bus, the socket pair
+        patch(can.interfaces.virtual.VirtualBus, "send", lambda f: clock.logged("send", f))
+        patch(can.BusABC, "recv", lambda f: clock.logged("recv", f))
+        patch(SocketPort, "read", lambda f: clock.logged("read", f))
+        patch(SocketPort, "write", lambda f: clock.logged("write", f))
+        patch(SocketPort, "in_waiting", lambda prop: property(clock.logged("in_waiting", prop.fget)))
+    try:
+        yield
+    finally:
+        for owner, name, original in reversed(saved):
+            setattr(owner, name, original)
+
+
+def _counting(step: Callable[[], None], clock: Clock) -> Callable[[], None]:
+    def counted() -> None:
+        clock.ticks += 1
+        step()
+
+    return counted
+
+
+def replay_io(log: list[tuple[str, Any]], transport: str) -> float:
+    """Seconds the link's operations of ``log`` take on a fresh link of the same kind, with a host
+    at its other end: what a device side spends in python-can's bus or the socket pair (the data a read
+    returned is put on the link first, and what was sent is drained after, untimed)."""
+    total = 0.0
+    chunk = 64
+    if transport == "can":
+        channel = f"bench-device-{time.monotonic_ns()}"
+        device = can.Bus(interface="virtual", channel=channel)
+        host = can.Bus(interface="virtual", channel=channel)
+        try:
+            for begin in range(0, len(log), chunk):
+                ops = log[begin : begin + chunk]
+                for kind, operand in ops:
+                    if kind == "recv" and operand is not None:
+                        arbitration_id, data, extended = operand
+                        host.send(
+                            can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=extended)
+                        )
+                t0 = time.perf_counter()
+                for kind, operand in ops:
+                    if kind == "recv":
+                        device.recv(0)
+                    else:
+                        arbitration_id, data = operand
+                        device.send(
+                            can.Message(
+                                arbitration_id=arbitration_id, data=data, is_extended_id=False, check=True
+                            )
+                        )
+                total += time.perf_counter() - t0
+                while host.recv(0) is not None:
+                    pass
+        finally:
+            device.shutdown()
+            host.shutdown()
+        return total
+    port, host = socket_pair()
+    try:
+        for begin in range(0, len(log), chunk):
+            ops = log[begin : begin + chunk]
+            incoming = b"".join(operand for kind, operand in ops if kind == "read")
+            if incoming:
+                host.write(incoming)
+            t0 = time.perf_counter()
+            for kind, operand in ops:
+                if kind == "in_waiting":
+                    _ = port.in_waiting
+                elif kind == "read":
+                    port.read(len(operand))
+                else:
+                    port.write(operand)
+            total += time.perf_counter() - t0
+            while host.read(1 << 16):
+                pass
+    finally:
+        port.close()
+        host.close()
+    return total
+
+
+def _shape(log: list[tuple[str, Any]]) -> list[tuple[str, Any]]:
+    """The operations of ``log`` with their sizes (and identifiers on CAN), not their data."""
+    out: list[tuple[str, Any]] = []
+    for kind, operand in log:
+        if kind in ("recv", "send"):
+            out.append((kind, None if operand is None else (operand[0], len(operand[1]))))
+        else:
+            out.append((kind, operand if kind == "in_waiting" else len(operand)))
+    return out
+
+
+def one_run(firmware: str, transport: str, log: list[tuple[str, Any]] | None = None) -> dict[str, Any]:
+    from host.cli import main
+
+    clock = Clock(log)
+    out = io.StringIO()
+    with patched(clock), contextlib.redirect_stdout(out):
+        began = time.perf_counter()
+        code = main([*MOVE, "--firmware", firmware, "--transport", transport])
+        wall = time.perf_counter() - began
+    if code != 0:
+        raise SystemExit(f"armhost run failed with {firmware} on {transport}")
+    doc = json.loads(out.getvalue())
+    return {
+        "ticks": clock.ticks,
+        "device_s": clock.device - clock.plant,
+        "wall_s": wall,
+        "energies": [(p["method"], p["energy_j"], p["copper_loss_j"], p["setpoints"]) for p in doc["paths"]],
+    }
+
+
+def device_side(repeats: int) -> dict[str, Any]:
+    results: dict[str, Any] = {}
+    for transport in ("can", "serial"):
+        logs: dict[str, list[tuple[str, Any]]] = {"python": [], "c": []}
+        for firmware in ("python", "c"):  # the link operations each side makes: the same, in order
+            one_run(firmware, transport, logs[firmware])
+        # the same operations (the host's session number differs by run; the model sends a tick's
+        # analyzer reading before its look at the link, the C device after it)
+        if sorted(_shape(logs["python"]), key=repr) != sorted(_shape(logs["c"]), key=repr):
+            raise SystemExit(f"{transport}: the two device sides made different link operations")
+        best: dict[str, dict[str, Any]] = {}
+        for _ in range(repeats):
+            for firmware in ("python", "c"):
+                run = one_run(firmware, transport)
+                if firmware not in best or run["device_s"] < best[firmware]["device_s"]:
+                    best[firmware] = run
+        py, c = best["python"], best["c"]
+        if py["energies"] != c["energies"] or py["ticks"] != c["ticks"]:
+            raise SystemExit(
+                f"{transport}: the firmwares gave different runs: {py['energies']} {c['energies']}"
+            )
+        ticks = py["ticks"]
+        io_s = min(replay_io(logs["c"], transport) for _ in range(repeats))
+        results[transport] = {
+            "ticks": ticks,
+            "link_operations": len(logs["c"]),
+            "python_us_per_tick": py["device_s"] / ticks * 1e6,
+            "c_us_per_tick": c["device_s"] / ticks * 1e6,
+            "ratio": py["device_s"] / c["device_s"],
+            "io_us_per_tick": io_s / ticks * 1e6,
+            "python_own_us_per_tick": (py["device_s"] - io_s) / ticks * 1e6,
+            "c_own_us_per_tick": (c["device_s"] - io_s) / ticks * 1e6,
+            "ratio_without_io": (py["device_s"] - io_s) / (c["device_s"] - io_s),
+            "python_wall_s": py["wall_s"],
+            "c_wall_s": c["wall_s"],
+        }
+    return results
+
+
+def atlas(moves: int) -> dict[str, Any]:
+    from host.atlas.engine import DEFAULT_METHODS, Job, Rig, Settings, move_rows
+    from host.atlas.moves import index_moves, sample_moves
+    from host.devices import VirtualController
+    from host.grid import Grid
+    from host.powermap import power_map
+    from protocol.robot import load_robot, robot_text
+
+    toml = robot_text(None)
+    robot = load_robot()
+    grid = Grid.for_robot(robot, None)
+    costs = power_map(robot, grid)
+    settings = Settings(DEFAULT_METHODS, None, 20.0, 100, "slowest", "can")
+    job = Job.of(toml, settings, "bench")
+    sample = sample_moves(grid, moves, 1)
+    index_moves(robot, grid, sample, "--moves")
+    out: dict[str, Any] = {}
+    rows: dict[str, list[dict[str, Any]]] = {}
+    for firmware in ("python", "c"):
+        rig = Rig(robot, grid, costs, VirtualController(robot, "can", firmware=firmware))  # type: ignore[arg-type]
+        began = time.perf_counter()
+        got: list[dict[str, Any]] = []
+        for move in sample:
+            got.extend(move_rows(job, rig, move))
+        out[f"{firmware}_s_per_move"] = (time.perf_counter() - began) / len(sample)
+        rows[firmware] = [{k: v for k, v in r.items() if k not in ("wall_s",)} for r in got]
+    out["moves"] = len(sample)
+    out["rows_equal"] = rows["python"] == rows["c"]
+    return out
+
+
+def differential(ticks: int, seed: int) -> dict[str, Any]:
+    """``ticks`` ticks of :mod:`firmware_sim.twins` scenarios (random knobs, links and presets, 5,000
+    ticks each): the C device against the model, every output every tick; progress on stderr."""
+    import random
+
+    from firmware_sim.twins import KNOB_CHOICES, Knobs, Mismatch, run_scenario
+    from protocol.robot import load_robot
+
+    robot = load_robot()
+    rng = random.Random(seed)
+    done = scenarios = 0
+    mismatches: list[str] = []
+    began = time.perf_counter()
+    while done < ticks:
+        n = min(5000, ticks - done)
+        knobs = Knobs(**{name: rng.choice(choices) for name, choices in KNOB_CHOICES.items()})
+        link = rng.choice(("serial", "can"))
+        actuator = robot.preset(rng.choice([a.name for a in robot.actuators]))
+        try:
+            run_scenario(robot, link, rng.randrange(2**32), knobs, n, actuator=actuator)
+        except Mismatch as exc:
+            mismatches.append(str(exc)[:300])
+        done += n
+        scenarios += 1
+        if scenarios % 20 == 0:
+            rate = done / (time.perf_counter() - began)
+            print(
+                f"{done} ticks, {len(mismatches)} mismatches, {rate:.0f} ticks/s", file=sys.stderr, flush=True
+            )
+    return {"ticks": done, "scenarios": scenarios, "mismatches": len(mismatches), "first": mismatches[:5],
+            "seconds": time.perf_counter() - began}  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repeats", type=int, default=3, help="runs of each firmware on each link (best)")
+    parser.add_argument("--atlas-moves", type=int, default=8, help="atlas moves per firmware (0: skip)")
+    parser.add_argument(
+        "--differential", type=int, default=0, metavar="TICKS",
+        help="instead: TICKS ticks of the C device against the model on hostile links (firmware_sim.twins)",
+    )  # fmt: skip
+    parser.add_argument("--seed", type=int, default=1, help="seed of --differential (default: 1)")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    if not native_protocol.AVAILABLE:
+        print("error: the C firmware's extension is not built", file=sys.stderr)
+        return 1
+    result: dict[str, Any] = {"machine": f"{platform.machine()} {platform.python_version()}"}
+    if args.differential:
+        d = result["differential"] = differential(args.differential, args.seed)
+        if args.json:
+            print(json.dumps(result, indent=2))
+        else:
+            ran = f"{d['ticks']} ticks in {d['scenarios']} scenarios ({d['seconds']:.0f} s)"
+            print(f"{ran}: {d['mismatches']} mismatches")
+            for line in d["first"]:
+                print("mismatch:", line)
+        return 1 if d["mismatches"] else 0
+    result["device"] = device_side(args.repeats)
+    if args.atlas_moves:
+        result["atlas"] = atlas(args.atlas_moves)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    for transport, r in result["device"].items():
+        print(
+            f"{transport:6}: {r['ticks']} ticks; device side (firmware, endpoint, encoding) "
+            f"{r['python_own_us_per_tick']:.2f} µs/tick (Python) vs {r['c_own_us_per_tick']:.2f} µs/tick "
+            f"(C): {r['ratio_without_io']:.1f}×; with the link's {r['link_operations']} operations "
+            f"({r['io_us_per_tick']:.2f} µs/tick, replayed) {r['python_us_per_tick']:.2f} vs "
+            f"{r['c_us_per_tick']:.2f} µs/tick: {r['ratio']:.1f}×; the whole run {r['python_wall_s']:.2f} s "
+            f"vs {r['c_wall_s']:.2f} s"
+        )
+    if "atlas" in result:
+        a = result["atlas"]
+        print(
+            f"atlas : {a['moves']} moves, {a['python_s_per_move']:.2f} s/move (Python) vs "
+            f"{a['c_s_per_move']:.2f} s/move (C); rows equal: {a['rows_equal']}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
