@@ -49,24 +49,29 @@ class Clock:
     """Seconds spent inside the device side's calls (the plant's ADC reading within them apart),
     and, when ``log`` is given, the link operations they made, in order."""
 
-    def __init__(self, log: list[tuple[str, Any]] | None = None) -> None:
+    def __init__(self, log: list[tuple[str, Any]] | None = None, shadow: LinkShadow | None = None) -> None:
         self.device = 0.0
         self.plant = 0.0
+        self.io = 0.0  # the link operations of the device calls, replayed on the shadow link
         self.depth = 0
         self.ticks = 0
         self.log = log
+        self.shadow = shadow
 
     def device_call(self, fn: Callable[..., Any]) -> Callable[..., Any]:
         def timed(*args: Any, **kwargs: Any) -> Any:
             if self.depth:
                 return fn(*args, **kwargs)
             self.depth += 1
+            mark = len(self.log) if self.log is not None else 0
             t0 = time.perf_counter()
             try:
                 return fn(*args, **kwargs)
             finally:
                 self.device += time.perf_counter() - t0
                 self.depth -= 1
+                if self.shadow is not None and self.log is not None and len(self.log) > mark:
+                    self.io += self.shadow.replay(self.log[mark:])
 
         return timed
 
@@ -161,65 +166,67 @@ def _counting(step: Callable[[], None], clock: Clock) -> Callable[[], None]:
     return counted
 
 
-def replay_io(log: list[tuple[str, Any]], transport: str) -> float:
-    """Seconds the link's operations of ``log`` take on a fresh link of the same kind, with a host
-    at its other end: what a device side spends in python-can's bus or the socket pair (the data a read
-    returned is put on the link first, and what was sent is drained after, untimed)."""
-    total = 0.0
-    chunk = 64
-    if transport == "can":
-        channel = f"bench-device-{time.monotonic_ns()}"
-        device = can.Bus(interface="virtual", channel=channel)
-        host = can.Bus(interface="virtual", channel=channel)
-        try:
-            for begin in range(0, len(log), chunk):
-                ops = log[begin : begin + chunk]
-                for kind, operand in ops:
-                    if kind == "recv" and operand is not None:
-                        arbitration_id, data, extended = operand
-                        host.send(
-                            can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=extended)
-                        )
-                t0 = time.perf_counter()
-                for kind, operand in ops:
-                    if kind == "recv":
-                        device.recv(0)
-                    else:
-                        arbitration_id, data = operand
-                        device.send(
-                            can.Message(
-                                arbitration_id=arbitration_id, data=data, is_extended_id=False, check=True
-                            )
-                        )
-                total += time.perf_counter() - t0
-                while host.recv(0) is not None:
-                    pass
-        finally:
-            device.shutdown()
-            host.shutdown()
-        return total
-    port, host = socket_pair()
-    try:
-        for begin in range(0, len(log), chunk):
-            ops = log[begin : begin + chunk]
-            incoming = b"".join(operand for kind, operand in ops if kind == "read")
-            if incoming:
-                host.write(incoming)
+class LinkShadow:
+    """A second link of the same kind, with a host at its other end, on which the link operations of
+    each device call are done again right after it (untimed set-up: the data a read or recv returned
+    is put on the link first, what was sent is drained after): the time the device side spent in
+    python-can's bus or the socket pair, measured in the run itself."""
+
+    def __init__(self, transport: str) -> None:
+        self.transport = transport
+        if transport == "can":
+            channel = f"bench-device-{time.monotonic_ns()}"
+            self.device_bus = can.Bus(interface="virtual", channel=channel)
+            self.host_bus = can.Bus(interface="virtual", channel=channel)
+        else:
+            self.port, self.host = socket_pair()
+
+    def replay(self, ops: list[tuple[str, Any]]) -> float:
+        if self.transport == "can":
+            for kind, operand in ops:
+                if kind == "recv" and operand is not None:
+                    arbitration_id, data, extended = operand
+                    self.host_bus.send(
+                        can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=extended)
+                    )
+            device, message = self.device_bus, can.Message
             t0 = time.perf_counter()
             for kind, operand in ops:
-                if kind == "in_waiting":
-                    _ = port.in_waiting
-                elif kind == "read":
-                    port.read(len(operand))
+                if kind == "recv":
+                    device.recv(0)
                 else:
-                    port.write(operand)
-            total += time.perf_counter() - t0
-            while host.read(1 << 16):
+                    arbitration_id, data = operand
+                    device.send(
+                        message(arbitration_id=arbitration_id, data=data, is_extended_id=False, check=True)
+                    )
+            spent = time.perf_counter() - t0
+            while self.host_bus.recv(0) is not None:
                 pass
-    finally:
-        port.close()
-        host.close()
-    return total
+            return spent
+        incoming = b"".join(operand for kind, operand in ops if kind == "read")
+        if incoming:
+            self.host.write(incoming)
+        port = self.port
+        t0 = time.perf_counter()
+        for kind, operand in ops:
+            if kind == "in_waiting":
+                _ = port.in_waiting
+            elif kind == "read":
+                port.read(len(operand))
+            else:
+                port.write(operand)
+        spent = time.perf_counter() - t0
+        while self.host.read(1 << 16):
+            pass
+        return spent
+
+    def close(self) -> None:
+        if self.transport == "can":
+            self.device_bus.shutdown()
+            self.host_bus.shutdown()
+        else:
+            self.port.close()
+            self.host.close()
 
 
 def _shape(log: list[tuple[str, Any]]) -> list[tuple[str, Any]]:
@@ -236,18 +243,24 @@ def _shape(log: list[tuple[str, Any]]) -> list[tuple[str, Any]]:
 def one_run(firmware: str, transport: str, log: list[tuple[str, Any]] | None = None) -> dict[str, Any]:
     from host.cli import main
 
-    clock = Clock(log)
+    shadow = LinkShadow(transport) if log is not None else None
+    clock = Clock(log, shadow)
     out = io.StringIO()
-    with patched(clock), contextlib.redirect_stdout(out):
-        began = time.perf_counter()
-        code = main([*MOVE, "--firmware", firmware, "--transport", transport])
-        wall = time.perf_counter() - began
+    try:
+        with patched(clock), contextlib.redirect_stdout(out):
+            began = time.perf_counter()
+            code = main([*MOVE, "--firmware", firmware, "--transport", transport])
+            wall = time.perf_counter() - began
+    finally:
+        if shadow is not None:
+            shadow.close()
     if code != 0:
         raise SystemExit(f"armhost run failed with {firmware} on {transport}")
     doc = json.loads(out.getvalue())
     return {
         "ticks": clock.ticks,
         "device_s": clock.device - clock.plant,
+        "io_s": clock.io,
         "wall_s": wall,
         "energies": [(p["method"], p["energy_j"], p["copper_loss_j"], p["setpoints"]) for p in doc["paths"]],
     }
@@ -256,36 +269,40 @@ def one_run(firmware: str, transport: str, log: list[tuple[str, Any]] | None = N
 def device_side(repeats: int) -> dict[str, Any]:
     results: dict[str, Any] = {}
     for transport in ("can", "serial"):
-        logs: dict[str, list[tuple[str, Any]]] = {"python": [], "c": []}
-        for firmware in ("python", "c"):  # the link operations each side makes: the same, in order
-            one_run(firmware, transport, logs[firmware])
+        best: dict[str, dict[str, Any]] = {}
+        io_s: dict[str, float] = {}
+        logs: dict[str, list[tuple[str, Any]]] = {}
+        for _ in range(repeats):
+            for firmware in ("python", "c"):
+                run = one_run(firmware, transport)  # the device side timed, nothing else wrapped
+                if firmware not in best or run["device_s"] < best[firmware]["device_s"]:
+                    best[firmware] = run
+                log: list[tuple[str, Any]] = []  # the same run again: its link operations, replayed
+                replayed = one_run(firmware, transport, log)["io_s"]
+                if firmware not in io_s or replayed < io_s[firmware]:
+                    io_s[firmware], logs[firmware] = replayed, log
         # the same operations (the host's session number differs by run; the model sends a tick's
         # analyzer reading before its look at the link, the C device after it)
         if sorted(_shape(logs["python"]), key=repr) != sorted(_shape(logs["c"]), key=repr):
             raise SystemExit(f"{transport}: the two device sides made different link operations")
-        best: dict[str, dict[str, Any]] = {}
-        for _ in range(repeats):
-            for firmware in ("python", "c"):
-                run = one_run(firmware, transport)
-                if firmware not in best or run["device_s"] < best[firmware]["device_s"]:
-                    best[firmware] = run
         py, c = best["python"], best["c"]
         if py["energies"] != c["energies"] or py["ticks"] != c["ticks"]:
             raise SystemExit(
                 f"{transport}: the firmwares gave different runs: {py['energies']} {c['energies']}"
             )
         ticks = py["ticks"]
-        io_s = min(replay_io(logs["c"], transport) for _ in range(repeats))
+        own = {fw: best[fw]["device_s"] - io_s[fw] for fw in best}
         results[transport] = {
             "ticks": ticks,
             "link_operations": len(logs["c"]),
             "python_us_per_tick": py["device_s"] / ticks * 1e6,
             "c_us_per_tick": c["device_s"] / ticks * 1e6,
             "ratio": py["device_s"] / c["device_s"],
-            "io_us_per_tick": io_s / ticks * 1e6,
-            "python_own_us_per_tick": (py["device_s"] - io_s) / ticks * 1e6,
-            "c_own_us_per_tick": (c["device_s"] - io_s) / ticks * 1e6,
-            "ratio_without_io": (py["device_s"] - io_s) / (c["device_s"] - io_s),
+            "python_io_us_per_tick": io_s["python"] / ticks * 1e6,
+            "c_io_us_per_tick": io_s["c"] / ticks * 1e6,
+            "python_own_us_per_tick": own["python"] / ticks * 1e6,
+            "c_own_us_per_tick": own["c"] / ticks * 1e6,
+            "ratio_without_io": own["python"] / own["c"],
             "python_wall_s": py["wall_s"],
             "c_wall_s": c["wall_s"],
         }
@@ -392,7 +409,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{transport:6}: {r['ticks']} ticks; device side (firmware, endpoint, encoding) "
             f"{r['python_own_us_per_tick']:.2f} µs/tick (Python) vs {r['c_own_us_per_tick']:.2f} µs/tick "
             f"(C): {r['ratio_without_io']:.1f}×; with the link's {r['link_operations']} operations "
-            f"({r['io_us_per_tick']:.2f} µs/tick, replayed) {r['python_us_per_tick']:.2f} vs "
+            f"({r['python_io_us_per_tick']:.2f} / {r['c_io_us_per_tick']:.2f} µs/tick, replayed) "
+            f"{r['python_us_per_tick']:.2f} vs "
             f"{r['c_us_per_tick']:.2f} µs/tick: {r['ratio']:.1f}×; the whole run {r['python_wall_s']:.2f} s "
             f"vs {r['c_wall_s']:.2f} s"
         )

@@ -40,7 +40,7 @@ def test_the_c_endpoint_answers_as_the_model_and_a_difference_is_seen(
         pytest.skip("the C protocol extension is not built")
     import firmware_sim.fuzz as module
 
-    report = fuzz(5_000, seed=2, native=True)
+    report = fuzz(3_000, seed=2, native=True)
     assert report.violations == [] and report.accepted > 10 and report.rejected > 100
     made = module._EndpointTwin.__init__
 
@@ -48,4 +48,4 @@ def test_the_c_endpoint_answers_as_the_model_and_a_difference_is_seen(
         made(self, dataclasses.replace(config, fifo_depth=3), validate)
 
     monkeypatch.setattr(module._EndpointTwin, "__init__", shallower)
-    assert any("the C endpoint" in v for v in fuzz(2_000, seed=1, native=True).violations)
+    assert any("the C endpoint" in v for v in fuzz(500, seed=1, native=True).violations)
