@@ -14,7 +14,12 @@ Time is an integer tick count (the control timer). Each tick:
 
 The firmware is the C one (``firmware_sim/firmware/c``, an extension) where it is built, else the
 Python model it is held to bit for bit (:mod:`firmware_sim.firmware.native`); ``RigConfig.firmware``
-picks either.
+picks either. With the C firmware on a serial or CAN link the whole device is C — the ISR, the
+session endpoint, the receive budget, the framing or CAN mapping and Telemetry
+(:class:`~firmware_sim.firmware.native_protocol.NativeDevice`); with the model, the ISR here drives
+:class:`~protocol.session.DeviceEndpoint` on the transport's own budget and framing. Both put the
+same bytes on the wire every tick (``tests/test_firmware_c_device.py``). :meth:`Rig.attach` makes a
+rig without a link the plant of a device that runs elsewhere (a processor in the loop).
 
 While the controller is disabled its outputs are off and the joints' holding brakes (spring-applied,
 released when the drive is enabled, as on industrial joints — an assumption of this model) hold the
