@@ -316,6 +316,7 @@ def serve_qemu(args: argparse.Namespace, link: LinkOptions) -> int:
     relay: ProtocolRelay | None = None
     try:
         budget = ReceiveBudget.serial(link.baudrate, config.rate_hz)
+        relay = ProtocolRelay(emulator.protocol)
         device = PilDevice(
             emulator,
             rig,
@@ -323,9 +324,9 @@ def serve_qemu(args: argparse.Namespace, link: LinkOptions) -> int:
             seed=crc16_seed(SCHEMA_FINGERPRINT),
             budget=budget,
             sense=lambda: rig.encoders.read(rig.state[:3]),
+            port=relay,
         )
         rig.attach(device)
-        relay = ProtocolRelay(emulator.protocol)
         return _serve_loop(
             args, rig, config, f"serial: {relay.slave_path}", realtime, device, emulator, relay
         )

@@ -16,16 +16,15 @@ only the protocol's bytes arrive when they arrive, as on the pty of ``serve --se
 from __future__ import annotations
 
 import contextlib
-import os
 import shutil
 import socket
 import subprocess
-import threading
 import time
 from array import array
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 from firmware_sim.errors import SimConfigError
 from firmware_sim.rig import Rig
@@ -40,6 +39,7 @@ __all__ = [
     "PilDevice",
     "PilError",
     "PilStats",
+    "ProtocolPort",
     "ProtocolRelay",
     "default_image",
     "find_qemu",
@@ -47,7 +47,7 @@ __all__ = [
 
 QEMU_PACKAGE = "qemu-system-arm"
 ROOT = Path(__file__).resolve().parents[1]
-PIL_VERSION = 1
+PIL_VERSION = 2
 INSTRUCTIONS_PER_CYCLE = 5
 """``-icount shift=3``: an instruction is 2³ ns of emulated time, a cycle of the 25 MHz clock 40 ns,
 so SysTick counts once every five instructions (the count is exact to five instructions)."""
@@ -218,6 +218,22 @@ class Emulator:
                 stream.close()
 
 
+class ProtocolPort(Protocol):
+    """The protocol UART's far side as the lockstep drives it (docs/PIL.md, pacing): each tick
+    first passes on what the host sent since the last (the tick frame tells the firmware how many
+    bytes, and its tick waits until UART0 has received them all), and after the answer passes on
+    the bytes the firmware sent in that main loop (the answer says how many; QEMU wrote them
+    before the answer)."""
+
+    def forward(self) -> int:
+        """Send the firmware what the host sent since the last call; the number of bytes."""
+        ...
+
+    def deliver(self, n: int) -> None:
+        """Take the next ``n`` bytes the firmware sent (they are on their way) to the host."""
+        ...
+
+
 @dataclass(frozen=True, slots=True)
 class PilStats:
     """Instructions of the firmware's control ISR and main loop per tick, from the emulator
@@ -257,8 +273,9 @@ class PilDevice:
         seed: int,
         budget: ReceiveBudget,
         sense: Callable[[], list[int]],
+        port: ProtocolPort,
     ) -> None:
-        self.emulator, self.sense = emulator, sense
+        self.emulator, self.sense, self.port = emulator, sense, port
         info = rig.joint_info()
         frame = bytearray((CONFIG,))
         frame += config.node_id.to_bytes(1, "little") + config.joint_count.to_bytes(1, "little")
@@ -292,6 +309,7 @@ class PilDevice:
         self.main_cycles = array("I")
         self.exchanges = 0
         self.refused = 0
+        self.protocol_in = self.protocol_out = 0  # the protocol's bytes each way so far
 
     # the Device protocol
     @property
@@ -350,6 +368,11 @@ class PilDevice:
         self._exchange(frame, list(self.sense()))
 
     def _exchange(self, frame: bytearray, counts: list[int]) -> None:
+        forwarded = self.port.forward()
+        self.protocol_in += forwarded
+        head = bytearray((frame[0],))
+        _varint(forwarded, head)
+        frame[:1] = head
         for now, before in zip(counts, self._counts, strict=True):
             _signed(now - before, frame)
         self._counts = self._next_counts = counts
@@ -359,9 +382,12 @@ class PilDevice:
         if not flags & TICK:
             raise PilError(f"the emulated MCU answered a tick with {r.data.hex()}")
         self._duties = [r.signed() for _ in range(3)]
-        isr, main = r.varint(), r.varint()
+        isr, main, sent = r.varint(), r.varint(), r.varint()
+        if sent:
+            self.port.deliver(sent)
+            self.protocol_out += sent
         self.isr_cycles.append(isr)
-        if frame[0] & MAIN_LOOP:
+        if head[0] & MAIN_LOOP:
             self.main_cycles.append(main)
         if flags & STATUS:
             self._faults, self._taken, self._streams, self._dropped = (r.varint() for _ in range(4))
@@ -388,63 +414,41 @@ class PilDevice:
 
 
 class ProtocolRelay:
-    """The firmware's protocol UART (a socket to QEMU) presented as a new pty, ``slave_path``: one
-    thread a direction, the bytes untouched; what the pty has no room for (nobody reading) is
-    dropped and counted in ``dropped``, as the rig's own pty does."""
+    """The firmware's protocol UART (a socket to QEMU) presented as a new pty, ``slave_path``, the
+    bytes untouched, as the lockstep's :class:`ProtocolPort`: no thread of its own, so that what
+    the host wrote before a tick is in the firmware before it, and what the firmware sent in a
+    tick is in the pty before the next. What the pty has no room for (nobody reading) is dropped
+    and counted in ``dropped``, as the rig's own pty does."""
 
-    def __init__(self, conn: socket.socket) -> None:
+    def __init__(self, conn: socket.socket, *, timeout: float = 10.0) -> None:
         self.conn = conn
+        conn.settimeout(timeout)
         self.port = PtyPort()
         self.slave_path = self.port.slave_path
-        self._stop = threading.Event()
-        self._threads = [
-            threading.Thread(target=self._to_host, daemon=True, name="uart0-to-host"),
-            threading.Thread(target=self._to_device, daemon=True, name="uart0-to-device"),
-        ]
-        for thread in self._threads:
-            thread.start()
 
     @property
     def dropped(self) -> int:
         return self.port.dropped
 
-    def _to_host(self) -> None:
-        while not self._stop.is_set():
+    def forward(self) -> int:
+        n = 0
+        while data := self.port.read(65536):
+            self.conn.sendall(data)
+            n += len(data)
+        return n
+
+    def deliver(self, n: int) -> None:
+        while n > 0:
             try:
-                data = self.conn.recv(65536)
-            except OSError:
-                return
+                data = self.conn.recv(n)
+            except TimeoutError:
+                raise PilError("the firmware's protocol bytes did not come out on UART0") from None
             if not data:
-                return
-            try:
-                self.port.write(data)
-            except OSError:
-                return
-
-    def _to_device(self) -> None:
-        import select
-
-        fd = self.port.fileno()
-        while not self._stop.is_set():
-            try:
-                ready, _, _ = select.select([fd], [], [], 0.1)
-                if not ready:
-                    continue
-                data = os.read(fd, 65536)
-            except BlockingIOError:
-                continue
-            except OSError:
-                return
-            if data:
-                try:
-                    self.conn.sendall(data)
-                except OSError:
-                    return
+                raise PilError("the emulated MCU closed its protocol UART")
+            self.port.write(data)
+            n -= len(data)
 
     def close(self) -> None:
-        self._stop.set()
         with contextlib.suppress(OSError):
             self.conn.shutdown(socket.SHUT_RDWR)
-        for thread in self._threads:
-            thread.join(timeout=2)
         self.port.close()

@@ -12,7 +12,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -97,19 +96,31 @@ class Pair:
             seed=SEED,
             budget=BUDGET,
             sense=lambda: plant.encoders.read(plant.state[:3]),
+            port=self,
         )
         plant.attach(self.pil)
-        self.emulator.protocol.setblocking(False)
+        self.emulator.protocol.settimeout(10)
         self.heard: tuple[bytearray, bytearray] = (bytearray(), bytearray())
+        self._written = 0
+
+    # the emulator's protocol port (firmware_sim.pil.ProtocolPort)
+    def forward(self) -> int:
+        n, self._written = self._written, 0
+        return n
+
+    def deliver(self, n: int) -> None:
+        while n > 0:
+            data = self.emulator.protocol.recv(n)
+            assert data
+            self.heard[1].extend(data)
+            n -= len(data)
 
     def write(self, data: bytes) -> None:
-        """Host bytes, in before the next tick's main loop on both (the emulator's UART takes a
-        byte at a time: given time to)."""
+        """Host bytes, in before the next tick's main loop on both: the emulator's next tick waits
+        until its UART has taken them (the pacing of docs/PIL.md), as the socket pair has them."""
         self.host_end.write(data)
-        self.emulator.protocol.setblocking(True)
         self.emulator.protocol.sendall(data)
-        self.emulator.protocol.setblocking(False)
-        time.sleep(0.02 + 0.001 * len(data))
+        self._written += len(data)
 
     def step(self, ticks: int = 1) -> None:
         for _ in range(ticks):
@@ -120,14 +131,8 @@ class Pair:
     def _listen(self) -> None:
         while data := self.host_end.read(65536):
             self.heard[0].extend(data)
-        try:
-            while data := self.emulator.protocol.recv(65536):
-                self.heard[1].extend(data)
-        except BlockingIOError:
-            pass
 
     def messages(self) -> tuple[list[Message], list[Message]]:
-        time.sleep(0.1)
         self._listen()
         out: list[list[Message]] = []
         for stream in self.heard:

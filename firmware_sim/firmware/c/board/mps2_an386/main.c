@@ -75,6 +75,11 @@ static bool board_configured;
 static int32_t board_counts[FW_JOINTS];   /* the encoders at the last ISR */
 static uint32_t board_main_cycles;        /* the last main loop's cycles */
 static struct pil_rx board_plant_rx;
+/* Pacing the protocol (docs/PIL.md): the protocol bytes UART0 has received since power-up, the
+ * count the bridge said it had forwarded (both mod 2^32), and the tick frame that waits for them. */
+static uint32_t board_rx_count, board_rx_due;
+static bool board_tick_waiting;
+static size_t board_tick_at; /* where the waiting frame's tick body begins */
 /* what the last answer with PIL_STATUS said */
 static uint16_t sent_faults;
 static uint32_t sent_taken, sent_streams, sent_dropped;
@@ -146,8 +151,9 @@ static void configure(struct pil_reader *r)
     answer(&w, pil_end(&w));
 }
 
-/* The previous tick's main loop, then this tick's ISR, and the answer. */
-static void tick(struct pil_reader *r, uint8_t head)
+/* The previous tick's main loop, then this tick's ISR, and the answer: run once UART0 has received
+ * every protocol byte the bridge had forwarded when it sent the frame (run_tick). */
+static void run_tick(struct pil_reader *r, uint8_t head)
 {
     struct fw_device *dev = &board_device;
     int32_t adc[FW_JOINTS] = {0, 0, 0};
@@ -180,6 +186,7 @@ static void tick(struct pil_reader *r, uint8_t head)
     if (r->bad || r->at != r->length || !board_configured) {
         board_exit(BOARD_EXIT_PLANT);
     }
+    uint32_t sent = 0u; /* protocol bytes this main loop sent */
     if ((head & PIL_MAIN_LOOP) != 0u) {
         for (unsigned i = 0; i < n_readings; i++) {
             fw_device_analyzer(dev, &readings[i]);
@@ -191,6 +198,7 @@ static void tick(struct pil_reader *r, uint8_t head)
             size_t length;
             const uint8_t *frame = fw_device_tx_frame(dev, i, &length);
             send(BOARD_UART_PROTOCOL, frame, length);
+            sent += (uint32_t)length;
         }
         fw_device_tx_clear(dev);
         fw_device_events_clear(dev);
@@ -224,6 +232,7 @@ static void tick(struct pil_reader *r, uint8_t head)
     }
     pil_put_varint(&w, isr_cycles);
     pil_put_varint(&w, board_main_cycles);
+    pil_put_varint(&w, sent);
     if (changed) {
         sent_status = true;
         sent_faults = dev->session.faults;
@@ -238,6 +247,20 @@ static void tick(struct pil_reader *r, uint8_t head)
     answer(&w, pil_end(&w));
 }
 
+/* A tick's frame begins with the protocol bytes the bridge forwarded to UART0 since the last one:
+ * the tick waits (in main) until UART0 has received them all, so that emulated time never runs
+ * ahead of the host's bytes (docs/PIL.md, pacing). */
+static void tick(struct pil_reader *r)
+{
+    uint64_t forwarded = pil_get_varint(r);
+    if (r->bad || forwarded > UINT32_MAX) {
+        board_exit(BOARD_EXIT_PLANT);
+    }
+    board_rx_due += (uint32_t)forwarded;
+    board_tick_at = r->at;
+    board_tick_waiting = true;
+}
+
 static void plant_frame(const struct pil_rx *rx)
 {
     struct pil_reader r = {rx->frame, rx->have, 1u, false};
@@ -248,7 +271,7 @@ static void plant_frame(const struct pil_rx *rx)
     } else if (head == PIL_EXIT) {
         board_exit(BOARD_EXIT_OK);
     } else if ((head & ~(PIL_MAIN_LOOP | PIL_ADC | PIL_READINGS_MASK)) == 0u) {
-        tick(&r, head);
+        tick(&r);
     } else {
         board_exit(BOARD_EXIT_PLANT);
     }
@@ -277,16 +300,28 @@ int main(void)
         int byte = board_uart_get(BOARD_UART_PROTOCOL);
         if (byte >= 0) {
             busy = true;
+            board_rx_count++;
             if (board_configured) { /* before it, nobody speaks the protocol: dropped */
                 uint8_t b = (uint8_t)byte;
                 fw_device_receive(&board_device, &b, 1u);
             }
         }
-        byte = board_uart_get(BOARD_UART_PLANT);
-        if (byte >= 0) {
-            busy = true;
-            if (pil_rx_push(&board_plant_rx, (uint8_t)byte)) {
-                plant_frame(&board_plant_rx);
+        if (board_tick_waiting) {
+            /* every byte forwarded before the frame is in (mod 2^32: the difference, signed) */
+            if ((int32_t)(board_rx_count - board_rx_due) >= 0) {
+                struct pil_reader r = {board_plant_rx.frame, board_plant_rx.have, board_tick_at, false};
+                board_tick_waiting = false;
+                run_tick(&r, board_plant_rx.frame[0]);
+                busy = true;
+            }
+            /* the bridge sends nothing more before the answer: UART1 is not read meanwhile */
+        } else {
+            byte = board_uart_get(BOARD_UART_PLANT);
+            if (byte >= 0) {
+                busy = true;
+                if (pil_rx_push(&board_plant_rx, (uint8_t)byte)) {
+                    plant_frame(&board_plant_rx);
+                }
             }
         }
         if (!busy) {

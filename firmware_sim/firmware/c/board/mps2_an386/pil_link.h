@@ -11,7 +11,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define PIL_VERSION 1u
+#define PIL_VERSION 2u
 #define PIL_FRAME_MAX 255u
 
 /* The first byte of a frame from the bridge. */
