@@ -375,7 +375,7 @@ def differential(ticks: int, seed: int) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--repeats", type=int, default=3, help="runs of each firmware on each link (best)")
+    parser.add_argument("--repeats", type=int, default=3, help="runs of each firmware on each link (best; 0: skip)")
     parser.add_argument("--atlas-moves", type=int, default=8, help="atlas moves per firmware (0: skip)")
     parser.add_argument(
         "--differential", type=int, default=0, metavar="TICKS",
@@ -398,7 +398,7 @@ def main(argv: list[str] | None = None) -> int:
             for line in d["first"]:
                 print("mismatch:", line)
         return 1 if d["mismatches"] else 0
-    result["device"] = device_side(args.repeats)
+    result["device"] = device_side(args.repeats) if args.repeats else {}
     if args.atlas_moves:
         result["atlas"] = atlas(args.atlas_moves)
     if args.json:
