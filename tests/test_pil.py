@@ -238,3 +238,97 @@ def test_host_killed_mid_stream_on_the_emulator_leaves_the_arm_held_and_the_faul
     finally:
         out = served.stop()
     assert "instructions per ISR" in out and "QEMU started in" in out
+
+
+class _ServedInProcess:
+    """The reference of the end-to-end test: the in-process C firmware on a socket pair in lockstep,
+    with the timing of a served session (host.devices.LinkedController's): one rig for the whole
+    run, idle ``idle`` ticks before the host connects, each motion after the unmeasured move to its
+    start, streamed ``lead_s`` = 0.25 s ahead."""
+
+    realtime = False
+    link = "in process, served timing"
+    firmware = "c"
+
+    def __init__(self, robot: object, idle: int) -> None:
+        from protocol.session import HostClient
+        from protocol.transport.options import DEFAULT_BAUDRATE
+
+        self.device_s = 0.0
+        device_end, host_end = socket_pair()
+        budget = ReceiveBudget.serial(DEFAULT_BAUDRATE, 1000)
+        config = RigConfig(telemetry_ticks=5, firmware="c")
+        self.rig = rig = Rig(ROBOT, SerialTransport(device_end, budget=budget), config)
+        rig.log_digest = False
+        for _ in range(idle):
+            rig.step()
+        self.client = HostClient(
+            SerialTransport(host_end),
+            clock=lambda: rig.tick / config.rate_hz,
+            idle=rig.step,
+            reply_timeout=0.05,
+            retries=20,
+            device_timeout=2.0,
+        )
+        self.client.connect()
+        self.client.enable()
+
+    def run_path(self, trajectory, *, method, every, window_s, resistance_ohm, progress=None):  # type: ignore[no-untyped-def]
+        from host.streaming import move_to
+        from host.streaming import stream as stream_path
+
+        start = (float(trajectory.q[0, 0]), float(trajectory.q[0, 1]))
+        vmax, amax = trajectory.velocity_limit, trajectory.acceleration_limit
+        move_to(self.client, start, velocity_limit=vmax, acceleration_limit=amax)
+        return stream_path(
+            self.client, trajectory, method=method, resistance_ohm=resistance_ohm, every=every,
+            window_s=window_s, lead_s=0.25, progress=progress,
+        )  # fmt: skip
+
+    def close(self) -> None:
+        pass
+
+
+RUN = ["run", "--start", "0,0", "--goal", "90,0", "--compare", "linear", "--json"]
+
+
+def _paths(text: str) -> dict[str, dict[str, float]]:
+    import json
+
+    return {p["method"]: p for p in json.loads(text)["paths"]}
+
+
+def test_armhost_run_through_serve_target_qemu_gives_the_in_process_energies(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 18's Done-when run, end to end: armhost run against serve --target qemu's pty gives the
+    energies of the in-process C firmware with a served session's timing, to the analyzer's µJ."""
+    served = Served("--target", "qemu")
+    try:
+        # the arm settles on its controller for about 0.85 s after power-up (a start at tick 349
+        # measures 0.230832 J, one at 849 or later 0.230790 J): the host comes in after it
+        served.wait_for("DISABLED", after_tick=1000, timeout=30)
+        host = subprocess.run(
+            [sys.executable, "-m", "host", *RUN, "--serial", served.port],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        out = served.stop()
+    assert host.returncode == 0, host.stderr
+    qemu = _paths(host.stdout)
+    import host.cli.run as run_cli
+    from host.cli import main as armhost
+
+    monkeypatch.setattr(run_cli, "_controller", lambda *_: _ServedInProcess(ROBOT, idle=1000))
+    capsys.readouterr()
+    assert armhost(RUN) == 0
+    ours = _paths(capsys.readouterr().out)
+    for method in ("optimal", "linear"):
+        q, o = qemu[method], ours[method]
+        assert q["setpoints"] == q["applied"] == o["applied"] == 102
+        # the analyzer counts µJ; the linear path's start tick (when the host came in) moves it by 1
+        assert abs(q["energy_j"] - o["energy_j"]) <= 2e-6, (method, q["energy_j"], o["energy_j"])
+        assert abs(q["max_tracking_error_rad"] - o["max_tracking_error_rad"]) < 5e-5
+    assert "instructions per ISR" in out
