@@ -366,7 +366,8 @@ def _serve_loop(
         f"controller node {config.device.node_id} at {config.rate_hz} Hz, "
         f"{'realtime' if realtime else 'lockstep'}, robot {robot.name}, actuator {robot.actuator.name}, "
         f"firmware C image on qemu-system-arm mps2-an386 (processor in the loop; started in "
-        f"{emulator.startup_s:.2f} s), telemetry every {config.telemetry_ticks} ticks",
+        f"{emulator.startup_s:.2f} s), telemetry every {config.telemetry_ticks} ticks (not decimated: "
+        "the UART sends at once), each tick held until UART0 has taken the host's bytes (docs/PIL.md)",
         flush=True,
     )
     pacer = Pacer(config.rate_hz)
@@ -391,6 +392,7 @@ def _serve_loop(
     if realtime:
         print("timing: " + pacer.stats().line(), flush=True)
     print("emulator: " + device.stats().line() + f"; QEMU started in {emulator.startup_s:.3f} s", flush=True)
+    print("protocol: " + device.pacing_line(), flush=True)
     if relay.dropped:
         print(f"protocol pty: {relay.dropped} bytes dropped while nobody read", flush=True)
     emulator.exit()

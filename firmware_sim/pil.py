@@ -9,8 +9,10 @@ built without a link the plant of the emulated MCU; it exchanges one frame each 
 (docs/PIL.md). :class:`ProtocolRelay` presents UART0 to the host as a pty (the bytes pass
 untouched; what the pty has no room for is dropped, as a line nobody reads).
 
-The firmware ticks on each sensor frame, so emulated time and the plant's cannot drift apart;
-only the protocol's bytes arrive when they arrive, as on the pty of ``serve --serial pty``.
+The firmware ticks on each sensor frame, so emulated time and the plant's cannot drift apart; and
+the protocol is paced (:class:`ProtocolPort`): a tick waits until UART0 has taken every byte the
+host wrote before it, and what the firmware sent is in the pty before the next tick, so the slow
+emulated UART slows the ticks, not the wire, as the in-process rig reads its socket pair.
 """
 
 from __future__ import annotations
@@ -310,6 +312,8 @@ class PilDevice:
         self.exchanges = 0
         self.refused = 0
         self.protocol_in = self.protocol_out = 0  # the protocol's bytes each way so far
+        # the exchanges' wall time, those that carried host bytes (and waited for UART0) apart
+        self.paced_ticks, self.paced_s, self.plain_ticks, self.plain_s = 0, 0.0, 0, 0.0
 
     # the Device protocol
     @property
@@ -376,8 +380,16 @@ class PilDevice:
         for now, before in zip(counts, self._counts, strict=True):
             _signed(now - before, frame)
         self._counts = self._next_counts = counts
+        began = time.perf_counter()
         self.emulator.send(bytes(frame))
         r = _Reader(self.emulator.receive())
+        took = time.perf_counter() - began
+        if forwarded:
+            self.paced_ticks += 1
+            self.paced_s += took
+        else:
+            self.plain_ticks += 1
+            self.plain_s += took
         flags = r.u8()
         if not flags & TICK:
             raise PilError(f"the emulated MCU answered a tick with {r.data.hex()}")
@@ -395,6 +407,16 @@ class PilDevice:
         self._enabled = bool(flags & ENABLED)
         self.refused += bool(flags & REFUSED)
         self.exchanges += 1
+
+    def pacing_line(self) -> str:
+        """The protocol's bytes each way and what waiting for UART0 to take the host's cost."""
+        paced = self.paced_s / max(1, self.paced_ticks) * 1e3
+        plain = self.plain_s / max(1, self.plain_ticks) * 1e3
+        return (
+            f"{self.protocol_in} bytes from the host in {self.paced_ticks} ticks, each waiting for UART0 "
+            f"to take them ({paced:.2f} ms an exchange, {plain:.2f} ms without), "
+            f"{self.protocol_out} bytes to the host"
+        )
 
     def stats(self) -> PilStats:
         """The instructions each ISR and main loop took so far (ticks count from 0)."""

@@ -328,7 +328,9 @@ def test_armhost_run_through_serve_target_qemu_gives_the_in_process_energies(
     for method in ("optimal", "linear"):
         q, o = qemu[method], ours[method]
         assert q["setpoints"] == q["applied"] == o["applied"] == 102
-        # the analyzer counts µJ; the linear path's start tick (when the host came in) moves it by 1
-        assert abs(q["energy_j"] - o["energy_j"]) <= 2e-6, (method, q["energy_j"], o["energy_j"])
+        # The host picks each start from the tick it last heard, in its own (wall-clock) time: a start
+        # a few hundred ticks later moves an energy by a few µJ (docs/PIL.md: 0-80 ticks none, 200
+        # ticks 3 µJ). Without the pacing the linear path came 1,777 µJ off, or its stream ran dry.
+        assert abs(q["energy_j"] - o["energy_j"]) <= 10e-6, (method, q["energy_j"], o["energy_j"])
         assert abs(q["max_tracking_error_rad"] - o["max_tracking_error_rad"]) < 5e-5
     assert "instructions per ISR" in out
