@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from host.baselines import LINEAR, SLOWED
 from host.devices import VirtualController
-from host.experiment import Experiment
+from host.experiment import Experiment, plan_comparison
 from host.grid import Grid
 from host.optimal import OPTIMAL
 from protocol.robot import load_robot
@@ -35,10 +35,10 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|---|")
     for start, goal, name, deadlines in CURVES:
         for deadline in deadlines:
-            experiment = Experiment(
+            experiment = Experiment(plan_comparison(
                 robot, grid, grid.index_of(start, "start"), grid.index_of(goal, "goal"), [OPTIMAL, LINEAR],
                 acceleration_limit=20.0, deadline_s=deadline,
-            )  # fmt: skip
+            ))  # fmt: skip
             comparison = experiment.run(VirtualController(robot))
             by = {s.method: s for s in comparison.summaries}
             best, line = by[OPTIMAL], comparison.baseline

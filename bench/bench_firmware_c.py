@@ -136,17 +136,19 @@ class Recording:
 def record_move() -> tuple[FirmwareConstants, list[Call], int]:
     """The firmware calls of the issue's move (optimal, then linear), each from rest at its start."""
     from host.arguments import grid_for, pose_index
-    from host.experiment import Experiment
+    from host.experiment import Experiment, plan_comparison
 
     robot = load_robot()
     grid = grid_for(robot, None, None)
     experiment = Experiment(
-        robot,
-        grid,
-        pose_index(robot, grid, ("0", "0"), "--start"),
-        pose_index(robot, grid, ("90", "0"), "--goal"),
-        ["optimal", "linear"],
-        acceleration_limit=20.0,
+        plan_comparison(
+            robot,
+            grid,
+            pose_index(robot, grid, ("0", "0"), "--start"),
+            pose_index(robot, grid, ("90", "0"), "--goal"),
+            ["optimal", "linear"],
+            acceleration_limit=20.0,
+        )
     )
     log: list[Call] = []
     k: FirmwareConstants | None = None

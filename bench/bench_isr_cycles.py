@@ -39,8 +39,7 @@ from thumb import Emulator, Image, Run
 from firmware_sim.budget import CLOCK_HZ, while_streaming
 from firmware_sim.firmware.controller import Controller, from_wire
 from firmware_sim.rig import Rig, RigConfig
-from host.arguments import DEFAULT_ACCELERATION_LIMIT
-from host.experiment import Experiment
+from host.experiment import plan_comparison
 from host.grid import Grid
 from protocol.messages import ANGLE, TORQUE, VELOCITY
 from protocol.robot import Robot, load_robot
@@ -169,12 +168,9 @@ def the_move(robot: Robot) -> tuple[list[Planned], int]:
     """The linear motion (0°, 0°) → (90°, 0°) as ``armhost run`` plans and streams it: its
     setpoints as (tick from the start, position, velocity), and its length in ticks at 1 kHz."""
     grid = Grid.for_robot(robot, "1")
-    experiment = Experiment(
-        robot, grid, grid.index_of(("0", "0"), "start"), grid.index_of(("90", "0"), "goal"), ["linear"],
-        DEFAULT_ACCELERATION_LIMIT,
-    )  # fmt: skip
-    motion = experiment.motions[0]
-    samples = motion.trajectory.sample(experiment.every(motion))
+    plan = plan_comparison(robot, grid, grid.index_of(("0", "0")), grid.index_of(("90", "0")), ["linear"])
+    motion = plan.motions[0]
+    samples = motion.trajectory.sample(plan.every(motion))
     rate = 1000
     setpoints = [
         (

@@ -45,7 +45,7 @@ from host.baselines import LINEAR, SLOWED, slowed_line
 from host.devices import VirtualController
 from host.energy import COULOMB_SPEED, GEARBOX_SPEED, check_trajectory, window_energy
 from host.errors import HostError
-from host.experiment import Experiment
+from host.experiment import Experiment, plan_comparison
 from host.grid import Grid
 from host.optimal import OPTIMAL
 from host.planning import plan
@@ -245,11 +245,10 @@ def bench_move(
     line = np.radians(plan(costs, grid, start, goal, LINEAR, velocity_limit_rad_s=vmax).path_deg)
     linear_s = path_duration_s(line, velocity_limit=vmax, acceleration_limit=ACCELERATION_LIMIT)
     deadline = None if factor == 1.0 else math.ceil(round(linear_s * factor * 1000, 6)) / 1000
-    experiment = Experiment(
+    experiment = Experiment(plan_comparison(
         robot, grid, start, goal, [OPTIMAL, LINEAR], acceleration_limit=ACCELERATION_LIMIT,
         stream_rate=STREAM_RATE, deadline_s=deadline,
-    )  # fmt: skip
-    assert experiment.deadline_s is not None
+    ))  # fmt: skip
     deadline_s, window = experiment.deadline_s, experiment.window_s
     default = experiment.motions[0]
     assert default.optimal is not None

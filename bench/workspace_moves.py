@@ -15,7 +15,7 @@ import sys
 import time
 
 from host.devices import VirtualController
-from host.experiment import Experiment
+from host.experiment import Experiment, plan_comparison
 from host.grid import Grid
 from host.planning import METHODS
 from protocol.robot import load_robot
@@ -29,10 +29,10 @@ def main() -> int:
     failures, runs, worst = [], 0, 0.0
     for start, goal in itertools.permutations(poses, 2):
         try:
-            experiment = Experiment(
+            experiment = Experiment(plan_comparison(
                 robot, grid, grid.index_of(start, "start"), grid.index_of(goal, "goal"), list(METHODS),
                 acceleration_limit=20.0,
-            )  # fmt: skip
+            ))  # fmt: skip
             with VirtualController(robot) as controller:
                 comparison = experiment.run(controller)
         except Exception as exc:  # a failure of this move is what is being counted

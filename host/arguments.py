@@ -17,17 +17,19 @@ from pathlib import Path
 from typing import Any
 
 from host.errors import CliError, GridError, HostError
-from host.grid import Grid, exact_decimal
+from host.grid import Grid, pose_index, short_number
 from host.trajectory import MAX_RAMP_S
-from protocol.robot import Robot
+from protocol.robot import Robot, load_robot
 
 __all__ = [
-    "DEFAULT_ACCELERATION_LIMIT",
+    "OPTIONS",
+    "acceleration_limit_of",
     "add_acceleration_limit",
     "degrees_text",
     "duration_text",
     "grid_for",
     "join_negative_values",
+    "naming_option",
     "point_deg",
     "pose_index",
     "short_number",
@@ -60,12 +62,6 @@ def join_negative_values(argv: Sequence[str], options: Sequence[str]) -> list[st
         out.append(token)
         k += 1
     return out
-
-
-def short_number(text: str) -> str:
-    """A number the user typed, shortened for a message (``1e-300`` stays short; a 1,534-digit
-    decimal expansion does not appear)."""
-    return text if len(text) <= 24 else f"{float(text):.6g}"
 
 
 def point_deg(text: str) -> tuple[str, str]:
@@ -181,20 +177,6 @@ def writable_path(
     return target
 
 
-def pose_index(robot: Robot, grid: Grid, point: tuple[str, str], what: str) -> tuple[int, int]:
-    """The grid index of ``point`` (decimal degrees as typed); :class:`GridError` naming ``what`` if
-    it is outside the joint limits or off the grid."""
-    for name, text, (lo, hi) in (
-        ("θ1", point[0], robot.limits.theta1_deg),
-        ("θ2", point[1], robot.limits.theta2_deg),
-    ):
-        if not exact_decimal(lo, what) <= exact_decimal(text, what) <= exact_decimal(hi, what):
-            raise GridError(
-                f"{what}: {name} = {short_number(text)}° is outside the joint limits [{lo:g}°, {hi:g}°]"
-            )
-    return grid.index_of(point, what)
-
-
 def grid_for(robot: Robot, step: str | None, robot_file: str | None) -> Grid:
     """The robot's grid at ``step`` (``--step``), a :class:`GridError` naming where the step came from."""
     try:
@@ -218,16 +200,40 @@ def duration_text(seconds: float) -> str:
     return f"{seconds / 3600:.1f} h"
 
 
-DEFAULT_ACCELERATION_LIMIT = 20.0  # rad/s², every subcommand's default
-
-
 def add_acceleration_limit(parser: argparse.ArgumentParser, of: str = "the trajectory") -> None:
-    """The ``--acceleration-limit`` option, the same for every subcommand that plans motions."""
+    """The ``--acceleration-limit`` option, the same for every subcommand that plans motions; its
+    default is the robot file's (:func:`acceleration_limit_of`)."""
     parser.add_argument(
         "--acceleration-limit",
         type=float,
-        default=DEFAULT_ACCELERATION_LIMIT,
+        default=None,
         metavar="RAD_S2",
-        help=f"joint acceleration limit of {of}, rad/s² (default: {DEFAULT_ACCELERATION_LIMIT:g}); at least "
+        help=f"joint acceleration limit of {of}, rad/s² (default: the robot file's limits."
+        f"acceleration_rad_s2, {load_robot().limits.acceleration_rad_s2:g} for the packaged arm); at least "
         f"the velocity limit over {MAX_RAMP_S:g} s, the longest ramp up to speed allowed",
     )
+
+
+def acceleration_limit_of(args: argparse.Namespace, robot: Robot) -> float:
+    """``--acceleration-limit``, or where it is not given the robot's default (rad/s²)."""
+    given: float | None = args.acceleration_limit
+    return robot.limits.acceleration_rad_s2 if given is None else given
+
+
+# The command-line option of each setting a library error may concern (HostError.setting).
+OPTIONS = {
+    "deadline": "--deadline",
+    "stream rate": "--stream-rate",
+    "acceleration limit": "--acceleration-limit",
+    "start": "--start",
+    "goal": "--goal",
+}
+
+
+def naming_option(exc: HostError) -> HostError:
+    """A new error of ``exc``'s class said of the option that sets the setting it concerns (its
+    method left out), or of what ``exc`` is said of where it concerns no option's setting."""
+    option = OPTIONS.get(exc.setting or "")
+    if option is None:
+        return type(exc)(exc.detail, setting=exc.setting, method=exc.method)
+    return type(exc)(exc.detail, setting=option)

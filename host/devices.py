@@ -2,8 +2,8 @@
 
 - :class:`VirtualController` — a controller started in-process (firmware_sim's rig) on a python-can
   ``virtual`` bus or with the serial framing on a socket pair, in lockstep: the simulation advances
-  while the host waits, so a run is deterministic and faster than real time. Each motion gets a fresh controller
-  at rest at the motion's start.
+  while the host waits, so a run is deterministic and faster than real time. Each motion gets a fresh
+  controller at rest at the motion's start.
 - :class:`LinkedController` — a controller running elsewhere (a process, a board) on a link the caller
   opened (:func:`protocol.transport.options.open_link`, the link options of ``armhost run``);
   motions are streamed in the device's time, each after an unmeasured move to its start, and the
@@ -87,8 +87,9 @@ class VirtualController(Controller):
 
     ``transport`` is ``"can"`` (a python-can ``virtual`` bus of its own) or ``"serial"`` (the serial
     framing over a socket pair: a cable with no latency, so that the lockstep is exact; a pty hands
-    bytes over later, at a time the kernel picks). ``bus_log`` (a ``can.Logger``: ``armhost run --log``) sees every frame
-    the host sends and receives on every motion's link, one log for the run; :meth:`close` stops it.
+    bytes over later, at a time the kernel picks). ``bus_log`` (a ``can.Logger``: ``armhost run
+    --log``) sees every frame the host sends and receives on every motion's link, one log for the run;
+    :meth:`close` stops it.
     ``firmware`` is the rig's (``"c"`` or ``"python"``; default: the C one where it is built), which
     :attr:`firmware` then names; raises ``SimConfigError`` (a ValueError) for one that cannot run.
     """

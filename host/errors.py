@@ -23,13 +23,42 @@ Everything this package raises on bad input, a failed stream or a bad file deriv
      └── AtlasError (also ValueError)       an atlas that cannot be run or read: a bad move list or
                                             moves file, a store that is not an atlas, a resume whose
                                             settings differ from the stored ones, a batch that failed
+
+An error about one setting of a run says which in :attr:`HostError.setting` (``"deadline"``,
+``"stream rate"``, ``"acceleration limit"``, ``"velocity limit"``), and one about one method's motion
+names it in :attr:`HostError.method`; the message begins with them (``"optimal: deadline: …"``), and a
+command line names its own option for the setting from :attr:`HostError.detail`.
 """
 
 from __future__ import annotations
 
+from typing import Self
+
 
 class HostError(Exception):
-    """Base class of every error the host package raises."""
+    """Base class of every error the host package raises.
+
+    ``detail`` is what went wrong; ``setting`` the setting of the run it concerns, or ``None``;
+    ``method`` the motion method it concerns, or ``None``. The message is them joined by ": ", method
+    first. (The attributes survive pickling: a worker's error keeps them.)"""
+
+    def __init__(self, detail: str = "", *, setting: str | None = None, method: str | None = None) -> None:
+        super().__init__(detail)
+        self.detail = detail
+        self.setting = setting
+        self.method = method
+
+    def __str__(self) -> str:
+        return ": ".join(part for part in (self.method, self.setting, self.detail) if part)
+
+    @property
+    def unqualified(self) -> str:
+        """The message without the method: the setting and what went wrong."""
+        return ": ".join(part for part in (self.setting, self.detail) if part)
+
+    def about(self, method: str) -> Self:
+        """The same error (same class, setting and detail) said of ``method``'s motion."""
+        return type(self)(self.detail, setting=self.setting, method=method)
 
 
 class CliError(HostError, ValueError):

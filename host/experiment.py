@@ -14,7 +14,10 @@ path also streams it slowed uniformly to arrive at the deadline (:data:`SLOWED`,
 :mod:`host.baselines`): the saving against the cheaper of the two straight lines is the
 comparison's first, against the other beside it.
 
-``armhost run``, ``armhost reproduce`` and batch studies all call :class:`Experiment`.
+Planning is a step of its own: :func:`plan_comparison` returns a :class:`ComparisonPlan` (frozen, the
+deadline resolved, every motion and its predicted energy); :class:`Experiment` runs one on a
+controller (:mod:`host.devices`) and gives a :class:`Comparison`. ``armhost run``, ``armhost
+reproduce`` and batch studies all call them; :mod:`host.api` puts the library defaults around them.
 """
 
 from __future__ import annotations
@@ -44,8 +47,12 @@ __all__ = [
     "PREDICTION_BOUND_PCT",
     "SLOWED",
     "Comparison",
+    "ComparisonPlan",
+    "Energy",
     "Experiment",
     "Motion",
+    "MotionEnergy",
+    "plan_comparison",
     "plan_motion",
     "prediction_error_pct",
     "prediction_ok",
@@ -125,6 +132,33 @@ def plan_motion(
     return Motion(method, traj, result)
 
 
+@dataclass(frozen=True, slots=True)
+class Energy:
+    """Energies over a motion's window (J): ``supply_j`` what the supply gave (the power analyzer
+    counts it), ``copper_j`` the copper loss Σ i²R in it."""
+
+    supply_j: float
+    copper_j: float
+
+
+@dataclass(frozen=True, slots=True)
+class MotionEnergy:
+    """One motion's energies, measured on the controller and predicted by the energy model before it
+    moved, under the same names; ``late``: it could not arrive by the deadline (measured over a window
+    of its own, not compared)."""
+
+    method: str
+    measured: Energy
+    predicted: Energy | None
+    late: bool
+
+    @property
+    def prediction_error_pct(self) -> float | None:
+        """How far the predicted supply energy is from the measured, percent of the measured."""
+        predicted = None if self.predicted is None else self.predicted.supply_j
+        return prediction_error_pct(self.measured.supply_j, predicted)
+
+
 @dataclass
 class Comparison:
     """What a comparison measured: per finished motion its samples and summary, in the order run.
@@ -154,6 +188,20 @@ class Comparison:
     @property
     def methods(self) -> list[str]:
         return [m.method for m in self.motions]
+
+    @property
+    def energies(self) -> list[MotionEnergy]:
+        """Per motion finished, in the order run: its measured and predicted energies."""
+        predicted: list[WindowEnergy | None] = list(self.predicted) or [None] * len(self.summaries)
+        return [
+            MotionEnergy(
+                s.method,
+                Energy(s.energy_j, s.copper_loss_j),
+                None if p is None else Energy(p.supply_j, p.copper_j),
+                s.method in self.late,
+            )
+            for s, p in zip(self.summaries, predicted, strict=True)
+        ]
 
     @property
     def baseline(self) -> str:
@@ -224,115 +272,35 @@ def spent_j(summaries: list[PathSummary], late: list[str]) -> dict[str, float | 
 Progress = Callable[[str, float], None]
 
 
-@dataclass
-class Experiment:
-    """A comparison of ``methods`` (the first is the one judged) from ``start`` to ``goal``.
-
-    Every motion is planned when the experiment is made, before anything is streamed, so a motion
-    that cannot be planned costs no run. :meth:`run` streams them to a controller in order;
-    :meth:`result` gives what finished, also after a failure or an interrupt (``partial``).
-    """
+@dataclass(frozen=True, slots=True, eq=False)
+class ComparisonPlan:
+    """A comparison planned and not yet run: every motion of ``methods`` (the first is the one
+    judged) from ``start`` to ``goal`` (grid indices), with the deadline resolved (``deadline_s``: the
+    one asked for, or the baseline's duration), the window every motion arriving by it is measured
+    over (``window_s``), and the energy model's prediction of each motion over its window
+    (``predicted``). Made by :func:`plan_comparison`; run by :class:`Experiment`."""
 
     robot: Robot
     grid: Grid
+    costs: np.ndarray
     start: Index
     goal: Index
-    methods: list[str]
+    methods: tuple[str, ...]
+    motions: tuple[Motion, ...]
+    predicted: tuple[WindowEnergy, ...]
     acceleration_limit: float
-    stream_rate: int = 100
-    deadline_s: float | None = None
-    motions: list[Motion] = field(init=False)
-    finished: list[PathSamples] = field(init=False, default_factory=list)
-
-    def __post_init__(self) -> None:
-        if not self.methods:
-            raise ValueError("no method to compare")
-        if not 1 <= self.stream_rate <= MAX_STREAM_RATE_HZ:
-            raise HostError(f"stream rate: must be 1..{MAX_STREAM_RATE_HZ} Hz, got {self.stream_rate}")
-        self.methods = list(dict.fromkeys(self.methods))  # each once, in order
-        vmax = self.robot.limits.velocity_rad_s
-        check_limits(vmax, self.acceleration_limit)
-        unknown = [m for m in self.methods if m not in MOTION_METHODS]
-        if unknown:
-            raise ValueError(f"unknown method {unknown[0]!r}; choose from {', '.join(MOTION_METHODS)}")
-        if self.deadline_s is not None and not (math.isfinite(self.deadline_s) and self.deadline_s > 0):
-            raise HostError(f"deadline: must be a positive number of seconds, got {self.deadline_s:g}")
-        self.began = time.perf_counter()
-        ends = np.radians(self.grid.degrees_of(np.array([self.start, self.goal])))
-        rest = np.zeros_like(ends)
-        check_motion(self.robot, ends, rest, rest, np.full(2, np.nan))  # can it hold start and goal?
-        self.costs = power_map(self.robot, self.grid)
-        # the baseline first: its duration is the default deadline, which the optimal motion needs
-        baseline = self._plan(BASELINE)
-        if self.deadline_s is None:
-            self.deadline_s = baseline.trajectory.duration_s
-        self.window_s = window_for(self.deadline_s)
-        self.motions = [baseline if m == BASELINE else self._plan(m) for m in self.methods]
-        if BASELINE in self.methods:  # the honest baseline beside the paper's, where there is time to slow
-            slowed = self._slowed(baseline)
-            if slowed is not None:
-                self.methods.insert(self.methods.index(BASELINE) + 1, SLOWED)
-                self.motions.insert(self.methods.index(SLOWED), slowed)
-        self.predicted = [
-            window_energy(
-                self.robot,
-                m.trajectory,
-                self.window_s if self.arrives(m) else window_for(m.trajectory.duration_s),
-            )
-            for m in self.motions
-        ]
-
-    def _slowed(self, baseline: Motion) -> Motion | None:
-        """The straight line slowed uniformly to the deadline (:func:`host.baselines.slowed_line`), or
-        ``None`` where the deadline leaves it no time to slow."""
-        assert self.deadline_s is not None and baseline.plan is not None
-        try:
-            traj = slowed_line(
-                self.robot,
-                np.radians(baseline.plan.path_deg),
-                self.deadline_s,
-                velocity_limit=self.robot.limits.velocity_rad_s,
-                acceleration_limit=self.acceleration_limit,
-            )
-        except MotionInfeasibleError as exc:  # slower needs less torque: only a hold it cannot bear
-            raise MotionInfeasibleError(f"{SLOWED}: {exc}") from exc
-        return None if traj is None else Motion(SLOWED, traj, baseline.plan)
-
-    def _plan(self, method: str) -> Motion:
-        try:
-            return plan_motion(
-                self.robot,
-                self.grid,
-                self.costs,
-                self.start,
-                self.goal,
-                method,
-                acceleration_limit=self.acceleration_limit,
-                deadline_s=self.deadline_s,
-            )
-        except MotionInfeasibleError as exc:
-            if method == BASELINE and BASELINE not in self.methods:
-                raise MotionInfeasibleError(self._baseline_refused(exc)) from exc
-            raise MotionInfeasibleError(f"{method}: {exc}") from exc
-
-    def _baseline_refused(self, exc: MotionInfeasibleError) -> str:
-        """Why a comparison that did not ask for the baseline cannot be made: it is planned all the
-        same (its duration is the default deadline), so say so, and name the acceleration limit where
-        a lower one would do."""
-        what = f"the straight path ({BASELINE}), which every comparison plans first (its duration is the "
-        what += "default deadline)"
-        detail = str(exc).removeprefix("the arm cannot follow this motion: ")
-        if "the largest acceleration limit this path allows" in detail:
-            return (
-                f"acceleration limit: at {self.acceleration_limit:g} rad/s² the motors cannot drive {what}: "
-                f"{detail}"
-            )
-        return f"{what}: the arm cannot follow it: {detail}"
+    stream_rate: int
+    deadline_s: float
+    window_s: float
+    planning_s: float  # wall time the planning took
 
     def arrives(self, motion: Motion) -> bool:
         """Whether ``motion`` is at the goal by the deadline."""
-        assert self.deadline_s is not None
         return motion.trajectory.duration_s <= self.deadline_s + 1e-9
+
+    def window_of(self, motion: Motion) -> float:
+        """The window ``motion`` is measured over: the shared one, or its own if it is late."""
+        return self.window_s if self.arrives(motion) else window_for(motion.trajectory.duration_s)
 
     @property
     def late(self) -> list[str]:
@@ -342,21 +310,188 @@ class Experiment:
         """Trajectory samples per setpoint at the stream rate."""
         return max(1, round(motion.trajectory.rate_hz / self.stream_rate))
 
+    @property
+    def start_deg(self) -> tuple[float, float]:
+        p = self.grid.degrees_of(np.array([self.start]))
+        return float(p[0, 0]), float(p[0, 1])
+
+    @property
+    def goal_deg(self) -> tuple[float, float]:
+        p = self.grid.degrees_of(np.array([self.goal]))
+        return float(p[0, 0]), float(p[0, 1])
+
+
+def plan_comparison(
+    robot: Robot,
+    grid: Grid,
+    start: Index,
+    goal: Index,
+    methods: Sequence[str],
+    *,
+    acceleration_limit: float | None = None,
+    stream_rate: int = 100,
+    deadline_s: float | None = None,
+) -> ComparisonPlan:
+    """Plan a comparison of ``methods`` (each once, in order; the first is judged) from ``start`` to
+    ``goal`` (grid indices), before anything is streamed, so that a motion that cannot be planned
+    costs no run. ``acceleration_limit`` defaults to the robot's
+    (:attr:`~protocol.robot.JointLimits.acceleration_rad_s2`), ``deadline_s`` to the baseline's
+    duration. Raises ``ValueError`` for no or an unknown method, :class:`~host.errors.HostError` for a
+    bad setting (its :attr:`~host.errors.HostError.setting` says which) and the planners' errors
+    (:class:`~host.errors.MotionInfeasibleError` naming the method in
+    :attr:`~host.errors.HostError.method`)."""
+    began = time.perf_counter()
+    methods = list(dict.fromkeys(methods))
+    if not methods:
+        raise ValueError("no method to compare")
+    if not 1 <= stream_rate <= MAX_STREAM_RATE_HZ:
+        raise HostError(f"must be 1..{MAX_STREAM_RATE_HZ} Hz, got {stream_rate}", setting="stream rate")
+    amax = robot.limits.acceleration_rad_s2 if acceleration_limit is None else acceleration_limit
+    check_limits(robot.limits.velocity_rad_s, amax)
+    unknown = [m for m in methods if m not in MOTION_METHODS]
+    if unknown:
+        raise ValueError(f"unknown method {unknown[0]!r}; choose from {', '.join(MOTION_METHODS)}")
+    if deadline_s is not None and not (math.isfinite(deadline_s) and deadline_s > 0):
+        raise HostError(f"must be a positive number of seconds, got {deadline_s:g}", setting="deadline")
+    ends = np.radians(grid.degrees_of(np.array([start, goal])))
+    rest = np.zeros_like(ends)
+    check_motion(robot, ends, rest, rest, np.full(2, np.nan))  # can it hold start and goal?
+    planner = _Planner(robot, grid, power_map(robot, grid), start, goal, amax, asked=methods)
+    # the baseline first: its duration is the default deadline, which the optimal motion needs
+    baseline = planner.motion(BASELINE, deadline_s)
+    deadline = baseline.trajectory.duration_s if deadline_s is None else float(deadline_s)
+    window = window_for(deadline)
+    motions = [baseline if m == BASELINE else planner.motion(m, deadline) for m in methods]
+    if BASELINE in methods:  # the honest baseline beside the paper's, where there is time to slow
+        slowed = planner.slowed(baseline, deadline)
+        if slowed is not None:
+            at = methods.index(BASELINE) + 1
+            methods.insert(at, SLOWED)
+            motions.insert(at, slowed)
+    predicted = [
+        window_energy(
+            robot, m.trajectory, window if _arrives(m, deadline) else window_for(m.trajectory.duration_s)
+        )
+        for m in motions
+    ]
+    return ComparisonPlan(
+        robot=robot,
+        grid=grid,
+        costs=planner.costs,
+        start=start,
+        goal=goal,
+        methods=tuple(methods),
+        motions=tuple(motions),
+        predicted=tuple(predicted),
+        acceleration_limit=amax,
+        stream_rate=stream_rate,
+        deadline_s=deadline,
+        window_s=window,
+        planning_s=time.perf_counter() - began,
+    )
+
+
+def _arrives(motion: Motion, deadline_s: float) -> bool:
+    return motion.trajectory.duration_s <= deadline_s + 1e-9
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Planner:
+    """Plans one method's motion of a comparison, its errors said of the method."""
+
+    robot: Robot
+    grid: Grid
+    costs: np.ndarray
+    start: Index
+    goal: Index
+    acceleration_limit: float
+    asked: list[str]
+
+    def motion(self, method: str, deadline_s: float | None) -> Motion:
+        try:
+            return plan_motion(
+                self.robot,
+                self.grid,
+                self.costs,
+                self.start,
+                self.goal,
+                method,
+                acceleration_limit=self.acceleration_limit,
+                deadline_s=deadline_s,
+            )
+        except MotionInfeasibleError as exc:
+            if method == BASELINE and BASELINE not in self.asked:
+                raise self._baseline_refused(exc) from exc
+            raise exc.about(method) from exc
+
+    def slowed(self, baseline: Motion, deadline_s: float) -> Motion | None:
+        """The straight line slowed uniformly to the deadline (:func:`host.baselines.slowed_line`), or
+        ``None`` where the deadline leaves it no time to slow."""
+        if baseline.plan is None:
+            raise ValueError("the baseline is a grid path")
+        try:
+            traj = slowed_line(
+                self.robot,
+                np.radians(baseline.plan.path_deg),
+                deadline_s,
+                velocity_limit=self.robot.limits.velocity_rad_s,
+                acceleration_limit=self.acceleration_limit,
+            )
+        except MotionInfeasibleError as exc:  # slower needs less torque: only a hold it cannot bear
+            raise exc.about(SLOWED) from exc
+        return None if traj is None else Motion(SLOWED, traj, baseline.plan)
+
+    def _baseline_refused(self, exc: MotionInfeasibleError) -> MotionInfeasibleError:
+        """Why a comparison that did not ask for the baseline cannot be made: it is planned all the
+        same (its duration is the default deadline), so say so, and name the acceleration limit where
+        a lower one would do."""
+        what = f"the straight path ({BASELINE}), which every comparison plans first (its duration is the "
+        what += "default deadline)"
+        detail = str(exc).removeprefix("the arm cannot follow this motion: ")
+        if "the largest acceleration limit this path allows" in detail:
+            return MotionInfeasibleError(
+                f"at {self.acceleration_limit:g} rad/s² the motors cannot drive {what}: {detail}",
+                setting="acceleration limit",
+            )
+        return MotionInfeasibleError(f"{what}: the arm cannot follow it: {detail}")
+
+
+class Experiment:
+    """A :class:`ComparisonPlan` being run: :meth:`run` streams its motions to a controller in order;
+    :meth:`result` gives what finished, also after a failure or an interrupt (``partial``)."""
+
+    def __init__(self, plan: ComparisonPlan) -> None:
+        self.plan = plan
+        self.finished: list[PathSamples] = []  # the samples of each motion streamed, in order
+        self.controller: Controller | None = None  # the last one :meth:`run` streamed to
+        self._began = time.perf_counter()
+
+    @property
+    def motions(self) -> tuple[Motion, ...]:
+        return self.plan.motions
+
+    @property
+    def deadline_s(self) -> float:
+        return self.plan.deadline_s
+
+    @property
+    def window_s(self) -> float:
+        return self.plan.window_s
+
     def run(self, controller: Controller, progress: Progress | None = None) -> Comparison:
-        """Stream every motion to ``controller`` and measure it; raises
+        """Stream every motion not yet finished to ``controller`` and measure it; raises
         :class:`~host.errors.StreamError` (what finished before stays in :attr:`finished`)."""
-        resistance = self.robot.actuator.resistance_ohm
+        plan = self.plan
         self.controller = controller
-        for motion in self.motions[len(self.finished) :]:
-            window = self.window_s if self.arrives(motion) else window_for(motion.trajectory.duration_s)
+        for motion in plan.motions[len(self.finished) :]:
             report = (lambda f, m=motion.method: progress(m, f)) if progress else None
             self.finished.append(
                 controller.run_path(
                     motion.trajectory,
                     method=motion.method,
-                    every=self.every(motion),
-                    window_s=window,
-                    resistance_ohm=resistance,
+                    every=plan.every(motion),
+                    window_s=plan.window_of(motion),
+                    resistance_ohm=plan.robot.actuator.resistance_ohm,
                     progress=report,
                 )
             )
@@ -364,34 +499,32 @@ class Experiment:
 
     def result(self) -> Comparison:
         """The comparison of the motions that finished so far (``partial`` if not all did)."""
-        assert self.deadline_s is not None
-        done = self.motions[: len(self.finished)]
-        controller = getattr(self, "controller", None)
+        plan, controller = self.plan, self.controller
+        done = list(plan.motions[: len(self.finished)])
         settings: dict[str, object] = {
-            "velocity_limit_rad_s": self.robot.limits.velocity_rad_s,
-            "acceleration_limit_rad_s2": self.acceleration_limit,
-            "stream_rate_hz": self.stream_rate,
-            "deadline_s": self.deadline_s,
+            "velocity_limit_rad_s": plan.robot.limits.velocity_rad_s,
+            "acceleration_limit_rad_s2": plan.acceleration_limit,
+            "stream_rate_hz": plan.stream_rate,
+            "deadline_s": plan.deadline_s,
             "transport": controller.link if controller is not None else None,
         }
-        if len(done) < len(self.motions):
+        if len(done) < len(plan.motions):
             settings["partial"] = True
-        p0 = self.grid.degrees_of(np.array([self.start, self.goal]))
         return Comparison(
-            robot=self.robot,
-            grid=self.grid,
-            costs=self.costs,
-            start_deg=(float(p0[0, 0]), float(p0[0, 1])),
-            goal_deg=(float(p0[1, 0]), float(p0[1, 1])),
+            robot=plan.robot,
+            grid=plan.grid,
+            costs=plan.costs,
+            start_deg=plan.start_deg,
+            goal_deg=plan.goal_deg,
             motions=done,
             samples=list(self.finished),
             summaries=[summarize(s) for s in self.finished],
-            deadline_s=self.deadline_s,
-            window_s=self.window_s,
-            late=[m.method for m in done if not self.arrives(m)],
+            deadline_s=plan.deadline_s,
+            window_s=plan.window_s,
+            late=[m.method for m in done if not plan.arrives(m)],
             settings=settings,
-            predicted=self.predicted[: len(done)],
-            wall_s=time.perf_counter() - self.began,
+            predicted=list(plan.predicted[: len(done)]),
+            wall_s=plan.planning_s + time.perf_counter() - self._began,
             device_s=controller.device_s if controller is not None else 0.0,
-            partial=len(done) < len(self.motions),
+            partial=len(done) < len(plan.motions),
         )

@@ -17,7 +17,7 @@ import numpy as np
 from host.errors import GridError
 from protocol.robot import Robot
 
-__all__ = ["MAX_NODES", "Grid", "exact_decimal"]
+__all__ = ["MAX_NODES", "Grid", "exact_decimal", "pose_index", "short_number"]
 
 # The most nodes a grid may have. Planning peaks at about 17 bytes per node (the float64 map, the
 # search's float64 costs so far and a state byte: 431 MiB measured for `armhost plan` at 0.05° on
@@ -34,7 +34,7 @@ def exact_decimal(value: float | int | str | Fraction, what: str) -> Fraction:
     try:
         return Fraction(text)
     except (ValueError, ZeroDivisionError):
-        raise GridError(f"{what}: {text!r} is not a finite number") from None
+        raise GridError(f"{text!r} is not a finite number", setting=what) from None
 
 
 def _count(n: int, separators: bool = True) -> str:
@@ -122,9 +122,10 @@ class Grid:
         return (lo_n + step_n * np.arange(n, dtype=np.int64)) / den
 
     def index_of(
-        self, point_deg: tuple[float | str | Fraction, float | str | Fraction], what: str
+        self, point_deg: tuple[float | str | Fraction, float | str | Fraction], what: str = "point"
     ) -> tuple[int, int]:
-        """Grid index of a point given in degrees; raises :class:`GridError` naming ``what``."""
+        """Grid index of a point given in degrees; raises :class:`GridError` naming ``what`` (its
+        :attr:`~host.errors.HostError.setting`)."""
         t1, t2 = (exact_decimal(v, what) for v in point_deg)
         out = []
         for name, value, lo, hi in (
@@ -133,13 +134,15 @@ class Grid:
         ):
             if not lo <= value <= hi:
                 raise GridError(
-                    f"{what}: {name} = {float(value):g}° is outside the grid [{float(lo):g}°, {float(hi):g}°]"
+                    f"{name} = {float(value):g}° is outside the grid [{float(lo):g}°, {float(hi):g}°]",
+                    setting=what,
                 )
             k = (value - lo) / self.step
             if k.denominator != 1:
                 raise GridError(
-                    f"{what}: {name} = {float(value):g}° is not on the {float(self.step):g}° grid "
-                    f"(nearest: {float(lo + round(k) * self.step):g}°)"
+                    f"{name} = {float(value):g}° is not on the {float(self.step):g}° grid "
+                    f"(nearest: {float(lo + round(k) * self.step):g}°)",
+                    setting=what,
                 )
             out.append(int(k))
         return out[0], out[1]
@@ -148,3 +151,26 @@ class Grid:
         """Angles in degrees, shape (n, 2), of grid indices of shape (n, 2)."""
         index = np.asarray(index, dtype=np.int64)
         return np.stack([self.theta1_deg()[index[:, 0]], self.theta2_deg()[index[:, 1]]], axis=1)
+
+
+def short_number(text: str) -> str:
+    """A number as typed, shortened for a message (``1e-300`` stays short; a 1,534-digit decimal
+    expansion does not appear)."""
+    return text if len(text) <= 24 else f"{float(text):.6g}"
+
+
+Point = tuple[float | str | Fraction, float | str | Fraction]
+
+
+def pose_index(robot: Robot, grid: Grid, point: Point, what: str = "pose") -> tuple[int, int]:
+    """The grid index of ``point`` (degrees: numbers, or decimal text as typed, for exact checks);
+    :class:`GridError` naming ``what`` (its :attr:`~host.errors.HostError.setting`) if it is outside
+    the joint limits or off the grid."""
+    for name, value, (lo, hi) in (
+        ("θ1", point[0], robot.limits.theta1_deg),
+        ("θ2", point[1], robot.limits.theta2_deg),
+    ):
+        if not exact_decimal(lo, what) <= exact_decimal(value, what) <= exact_decimal(hi, what):
+            shown = short_number(value) if isinstance(value, str) else f"{float(value):g}"
+            raise GridError(f"{name} = {shown}° is outside the joint limits [{lo:g}°, {hi:g}°]", setting=what)
+    return grid.index_of(point, what)

@@ -352,7 +352,9 @@ def optimal_motion(
         )  # fmt: skip
     deadline = linear.project.duration_s if deadline_s is None else float(deadline_s)
     if not (math.isfinite(deadline) and deadline > 0):
-        raise TrajectoryError(f"deadline: must be a finite positive number of seconds, got {deadline:g}")
+        raise TrajectoryError(
+            f"must be a finite positive number of seconds, got {deadline:g}", setting="deadline"
+        )
     window = window_for(max(deadline, linear.project.duration_s))  # covers the baseline too
     supply_quiescent = robot.actuator.supply_v * robot.actuator.quiescent_a
     hold_copper = hold_power(robot, np.radians(grid.degrees_of(np.array([goal]))[0])) - supply_quiescent
@@ -411,7 +413,7 @@ def optimal_motion(
                 acceleration_limit=acceleration_limit,
             )
         raise TrajectoryError(
-            f"deadline: no motion arrives by {deadline:.3f} s{_needs(linear.note, deadline)}"
+            f"no motion arrives by {deadline:.3f} s{_needs(linear.note, deadline)}", setting="deadline"
         )
     best = ranked[0]
     t0 = clock()

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from host.devices import VirtualController
-from host.experiment import Comparison, Experiment
+from host.experiment import Comparison, Experiment, plan_comparison
 from host.grid import Grid
 from host.sweep import SweepResult
 from host.trajectory import check_limits, from_path
@@ -82,13 +82,21 @@ def savings(robot: Robot, acceleration_limit: float) -> tuple[list[Comparison], 
 
     def compare(methods: list[str], deadline_s: float | None) -> Comparison:
         experiment = Experiment(
-            robot, grid, start, goal, methods, acceleration_limit=acceleration_limit, deadline_s=deadline_s
+            plan_comparison(
+                robot,
+                grid,
+                start,
+                goal,
+                methods,
+                acceleration_limit=acceleration_limit,
+                deadline_s=deadline_s,
+            )
         )
         with VirtualController(robot) as controller:
             return experiment.run(controller)
 
     equal = compare(["equal-time", "optimal", "linear"], None)
-    exact = Experiment(robot, grid, start, goal, ["exact"], acceleration_limit=acceleration_limit)
+    exact = plan_comparison(robot, grid, start, goal, ["exact"], acceleration_limit=acceleration_limit)
     free = compare(["exact", "optimal", "linear"], exact.motions[0].trajectory.duration_s)
     out: dict[str, Any] = {}
     for comparison, label in ((equal, "equal_duration"), (free, "free_duration")):

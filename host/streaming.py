@@ -324,10 +324,11 @@ def _check_before_streaming(
             trajectory.rate_hz,
         )
         raise StreamError(
-            f"stream rate: at {rate:g} setpoints/s the device's linear interpolation between them leaves "
+            f"at {rate:g} setpoints/s the device's linear interpolation between them leaves "
             f"the {method} trajectory by up to {math.degrees(departs):.2f}°, more than the "
             f"{math.degrees(bound):.2f}° it can be tracked to: stream at least {math.ceil(needed)} "
-            "setpoints/s"
+            "setpoints/s",
+            setting="stream rate",
         )
 
 

@@ -443,8 +443,9 @@ class _PhasePlane:
         if t_fast >= self.t_max:
             if not stuck and self.time(fastest) > self.t_max * 1.001:  # about the fastest there is
                 raise TrajectoryError(
-                    f"deadline: this path needs {t_fast:.3f} s under the limits, more than the "
-                    f"{self.t_max:.3f} s available"
+                    f"this path needs {t_fast:.3f} s under the limits, more than the "
+                    f"{self.t_max:.3f} s available",
+                    setting="deadline",
                 )
             return fastest * scale * (1 - 1e-3)  # the barrier's deadline stage will tell
         lowest = (t_fast / self.t_max) ** 2 * scale  # slower than this misses the deadline
@@ -480,8 +481,9 @@ class _PhasePlane:
             if t >= t_end:
                 if self.time(b) > self.t_max * (1 + 1e-6):
                     raise TrajectoryError(
-                        f"deadline: this path cannot arrive within {self.t_max:.3f} s under the limits "
-                        f"(the fastest timing found takes {min(self.fastest_s, self.time(b)):.3f} s)"
+                        f"this path cannot arrive within {self.t_max:.3f} s under the limits "
+                        f"(the fastest timing found takes {min(self.fastest_s, self.time(b)):.3f} s)",
+                        setting="deadline",
                     )
                 return b, lam / t, steps
             lam *= factor if t * factor <= t_end else t_end / t
@@ -639,7 +641,9 @@ def optimal_timing(
     vmax = robot.limits.velocity_rad_s if velocity_limit is None else velocity_limit
     check_limits(vmax, acceleration_limit)
     if not (math.isfinite(deadline_s) and deadline_s > 0):
-        raise TrajectoryError(f"deadline: must be a finite positive number of seconds, got {deadline_s:g}")
+        raise TrajectoryError(
+            f"must be a finite positive number of seconds, got {deadline_s:g}", setting="deadline"
+        )
     window = window_for(deadline_s) if window_s is None else window_s
     jerk_samples = max(1, round(jerk_s * rate_hz))
     t_max = deadline_s - (jerk_samples + 2) / rate_hz  # the filter lengthens the motion
@@ -686,8 +690,9 @@ def optimal_timing(
         if traj.duration_s > deadline_s + 1e-9:  # the samples needed slowing: keep more in reserve
             if margin >= 0.1:
                 raise TrajectoryError(
-                    f"deadline: the path needs {traj.duration_s:.3f} s under these limits, more than "
-                    f"{deadline_s:.3f} s"
+                    f"the path needs {traj.duration_s:.3f} s under these limits, more than "
+                    f"{deadline_s:.3f} s",
+                    setting="deadline",
                 )
             margin = min(0.1, 2 * margin + 0.002)
             continue

@@ -93,18 +93,19 @@ def check_limits(
     :data:`MAX_RAMP_S`, i.e. ``acceleration_limit ≥ velocity_limit / MAX_RAMP_S``."""
     if not (math.isfinite(velocity_limit) and velocity_limit > 0):
         raise TrajectoryError(
-            f"velocity limit: must be a finite positive number of rad/s, got {velocity_limit:g}"
+            f"must be a finite positive number of rad/s, got {velocity_limit:g}", setting="velocity limit"
         )
     if not (math.isfinite(acceleration_limit) and acceleration_limit > 0):
         raise TrajectoryError(
-            f"{what}: must be a finite positive number of rad/s², got {acceleration_limit:g}"
+            f"must be a finite positive number of rad/s², got {acceleration_limit:g}", setting=what
         )
     ramp_s = velocity_limit / acceleration_limit
     if ramp_s > MAX_RAMP_S:
         raise TrajectoryError(
-            f"{what}: {acceleration_limit:g} rad/s² would take {ramp_s:g} s to reach the velocity limit of "
+            f"{acceleration_limit:g} rad/s² would take {ramp_s:g} s to reach the velocity limit of "
             f"{velocity_limit:g} rad/s, more than {MAX_RAMP_S:g} s; the least allowed is "
-            f"{velocity_limit / MAX_RAMP_S:g} rad/s²"
+            f"{velocity_limit / MAX_RAMP_S:g} rad/s²",
+            setting=what,
         )
 
 

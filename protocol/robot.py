@@ -1,9 +1,10 @@
 """The robot description: the arm's parameters, read from one TOML file by host and firmware alike.
 
 The packaged default, ``protocol/data/paper_arm.toml``, holds the paper's Table I, the joint and
-velocity limits and the planner's default grid. :func:`load_robot` validates every key strictly: a
-missing key, a value of the wrong type, an unknown key (usually a typo) or a physically impossible
-value (a negative mass, NaN) raises :class:`~protocol.errors.RobotDescriptionError` naming the key.
+velocity limits, the default acceleration limit of planned motions and the planner's default grid.
+:func:`load_robot` validates every key strictly: a missing key, a value of the wrong type, an unknown
+key (usually a typo) or a physically impossible value (a negative mass, NaN) raises
+:class:`~protocol.errors.RobotDescriptionError` naming the key.
 """
 
 from __future__ import annotations
@@ -36,12 +37,15 @@ Range = tuple[float, float]
 
 @dataclass(frozen=True, slots=True)
 class JointLimits:
-    """Position limits in degrees (inclusive) and the shared joint velocity limit in rad/s."""
+    """Position limits in degrees (inclusive), the shared joint velocity limit in rad/s and the
+    default joint acceleration limit of planned trajectories in rad/s² (the planner's and every
+    ``armhost`` subcommand's default; a run may set another)."""
 
     theta0_deg: Range
     theta1_deg: Range
     theta2_deg: Range
     velocity_rad_s: float
+    acceleration_rad_s2: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -174,6 +178,7 @@ def parse_robot(data: dict[str, Any]) -> Robot:
         theta1_deg=limits_t.range("theta1_deg"),
         theta2_deg=limits_t.range("theta2_deg"),
         velocity_rad_s=limits_t.positive("velocity_rad_s"),
+        acceleration_rad_s2=limits_t.positive("acceleration_rad_s2"),
     )
     grid = GridSpec(
         theta1_deg=grid_t.range("theta1_deg"),

@@ -228,3 +228,18 @@ def test_a_wider_rounding_is_explained(capsys: pytest.CaptureFixture[str]) -> No
     (path,) = [line for line in out.splitlines() if line.startswith("  path")]
     assert re.search(r"corners rounded wider, as the smoothing for 11 rad/s² rounds them", path), path
     assert "within the 20 rad/s² limit" in path, path
+
+
+def test_the_acceleration_limit_defaults_to_the_robot_files(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """The default of ``--acceleration-limit`` is the robot file's ``limits.acceleration_rad_s2``."""
+    text = resources.files("protocol.data").joinpath("paper_arm.toml").read_text("utf-8")
+    assert "acceleration_rad_s2 = 20.0" in text
+    arm = tmp_path / "arm.toml"
+    arm.write_text(text.replace("acceleration_rad_s2 = 20.0", "acceleration_rad_s2 = 12.5"))
+    move = ("--start", "0,0", "--goal", "90,0", "--step", "5", "--json")
+    code, out, _ = run_cli(capsys, "plan", *move, "--robot", str(arm))
+    assert code == 0 and json.loads(out)["acceleration_limit_rad_s2"] == 12.5
+    code, out, _ = run_cli(capsys, "plan", *move)
+    assert code == 0 and json.loads(out)["acceleration_limit_rad_s2"] == 20.0

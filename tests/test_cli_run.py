@@ -23,7 +23,7 @@ import pytest
 from firmware_sim.rig import Rig, RigConfig
 from host.cli import main
 from host.errors import StreamError
-from host.experiment import Comparison, Experiment
+from host.experiment import Comparison, Experiment, plan_comparison
 from host.grid import Grid
 from host.planning import plan
 from host.powermap import power_map
@@ -574,10 +574,10 @@ def test_a_run_slower_than_real_time_says_how_much(robot: Robot) -> None:
 
     args = run_args(*SHORT)
     grid = Grid.for_robot(robot, "1")
-    experiment = Experiment(
+    experiment = Experiment(plan_comparison(
         robot, grid, grid.index_of((0, 0), "start"), grid.index_of((10, 0), "goal"), ["linear"],
         acceleration_limit=20.0,
-    )  # fmt: skip
+    ))  # fmt: skip
     with VirtualController(robot, "can") as controller:
         comparison = experiment.run(controller)
     for factor, text in ((0.34, "0.34×"), (0.034, "0.034×"), (0.996, "1×"), (4.2, "4×"), (12.6, "13×")):

@@ -32,7 +32,7 @@ import rerun as rr
 from host.cli import main
 from host.devices import VirtualController
 from host.errors import RecordingError
-from host.experiment import Comparison, Experiment
+from host.experiment import Comparison, Experiment, plan_comparison
 from host.grid import Grid
 from host.recording import check_viewer, read_report, read_samples, record, rerun_executable
 from host.report import paths_table
@@ -47,7 +47,9 @@ SHORT = ["--start", "0,0", "--goal", "10,0", "--method", "linear"]
 def comparison(robot: Robot) -> Comparison:
     grid = Grid.for_robot(robot, "1")
     start, goal = grid.index_of(("0", "0"), "start"), grid.index_of(("90", "0"), "goal")
-    experiment = Experiment(robot, grid, start, goal, ["equal-time", "linear"], acceleration_limit=20.0)
+    experiment = Experiment(
+        plan_comparison(robot, grid, start, goal, ["equal-time", "linear"], acceleration_limit=20.0)
+    )
     with VirtualController(robot) as controller:
         return experiment.run(controller)
 
@@ -513,7 +515,7 @@ def small_recording(robot: Robot, tmp_path_factory: pytest.TempPathFactory) -> P
     """A recording of one short path: few chunks, so that every boundary in it can be tried."""
     grid = Grid.for_robot(robot, "1")
     start, goal = grid.index_of(("0", "0"), "start"), grid.index_of(("10", "0"), "goal")
-    experiment = Experiment(robot, grid, start, goal, ["linear"], acceleration_limit=20.0)
+    experiment = Experiment(plan_comparison(robot, grid, start, goal, ["linear"], acceleration_limit=20.0))
     with VirtualController(robot) as controller:
         comparison = experiment.run(controller)
     path = tmp_path_factory.mktemp("small") / "small.rrd"

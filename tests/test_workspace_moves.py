@@ -12,7 +12,7 @@ from __future__ import annotations
 import pytest
 
 from host.devices import VirtualController
-from host.experiment import Experiment
+from host.experiment import Experiment, plan_comparison
 from host.grid import Grid
 from host.planning import METHODS
 from protocol.robot import Robot
@@ -27,12 +27,14 @@ def test_every_method_follows_between_limit_poses(
     robot: Robot, grid_1deg: Grid, start: tuple[int, int], goal: tuple[int, int]
 ) -> None:
     experiment = Experiment(
-        robot,
-        grid_1deg,
-        grid_1deg.index_of(start, "start"),
-        grid_1deg.index_of(goal, "goal"),
-        list(METHODS),
-        acceleration_limit=20.0,
+        plan_comparison(
+            robot,
+            grid_1deg,
+            grid_1deg.index_of(start, "start"),
+            grid_1deg.index_of(goal, "goal"),
+            list(METHODS),
+            acceleration_limit=20.0,
+        )
     )
     with VirtualController(robot) as controller:
         comparison = experiment.run(controller)

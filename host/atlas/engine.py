@@ -34,7 +34,7 @@ import numpy as np
 from host.atlas.moves import Move
 from host.devices import VirtualController
 from host.errors import AtlasError, HostError, StreamError
-from host.experiment import BASELINE, SLOWED, Comparison, Experiment, plan_motion, saving_pct
+from host.experiment import BASELINE, SLOWED, Comparison, Experiment, plan_comparison, plan_motion, saving_pct
 from host.grid import Grid
 from host.optimal import OPTIMAL
 from host.powermap import power_map
@@ -259,21 +259,23 @@ def move_rows(job: Job, rig: Rig, move: Move) -> list[dict[str, Any]]:
     while methods:
         try:
             experiment = Experiment(
-                robot,
-                grid,
-                start,
-                goal,
-                methods,
-                acceleration_limit=settings.acceleration_limit,
-                stream_rate=settings.stream_rate,
-                deadline_s=deadline,
+                plan_comparison(
+                    robot,
+                    grid,
+                    start,
+                    goal,
+                    methods,
+                    acceleration_limit=settings.acceleration_limit,
+                    stream_rate=settings.stream_rate,
+                    deadline_s=deadline,
+                )
             )
             break
         except HostError as exc:
-            head, _, rest = str(exc).partition(": ")
-            if head in methods and head != BASELINE:  # that method alone cannot do this move
+            head = exc.method
+            if head is not None and head in methods and head != BASELINE:  # that method alone cannot
                 methods.remove(head)
-                refused[head] = _refused(job, move, head, "infeasible", rest)
+                refused[head] = _refused(job, move, head, "infeasible", exc.unqualified)
                 continue
             alone = {m: _why(job, rig, start, goal, m, deadline) for m in methods}
             if alone.get(BASELINE) is not None or all(alone.values()) or not any(alone.values()):
@@ -306,7 +308,7 @@ def _why(
     """Why ``method`` alone (with the baseline it is timed against) cannot do the move, or ``None``."""
     s = job.settings
     try:
-        Experiment(
+        plan_comparison(
             rig.robot,
             rig.grid,
             start,

@@ -11,7 +11,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from host.arguments import add_acceleration_limit, duration_text, point_deg, step_deg, writable_path
+from host.arguments import (
+    acceleration_limit_of,
+    add_acceleration_limit,
+    duration_text,
+    point_deg,
+    step_deg,
+    writable_path,
+)
 from host.errors import CliError
 from host.optimal import MOTION_METHODS
 
@@ -191,6 +198,7 @@ def run(args: argparse.Namespace) -> int:
     if not 1 <= args.stream_rate <= MAX_STREAM_RATE_HZ:
         raise CliError(f"--stream-rate: must be 1..{MAX_STREAM_RATE_HZ} Hz, got {args.stream_rate}")
     robot = load_robot(args.robot)
+    args.acceleration_limit = acceleration_limit_of(args, robot)  # the robot file's by default
     check_limits(robot.limits.velocity_rad_s, args.acceleration_limit, what="--acceleration-limit")
     grid = grid_for(robot, args.step, args.robot)
     moves, source = _moves(args, robot, grid)

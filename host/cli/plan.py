@@ -9,9 +9,11 @@ import time
 import numpy as np
 
 from host.arguments import (
+    acceleration_limit_of,
     add_acceleration_limit,
     degrees_text,
     grid_for,
+    naming_option,
     point_deg,
     pose_index,
     step_deg,
@@ -90,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
     if args.output:
         writable_path(args.output, "--output")
     robot = load_robot(args.robot)
+    args.acceleration_limit = acceleration_limit_of(args, robot)  # the robot file's by default
     grid = grid_for(robot, args.step, args.robot)
     start = pose_index(robot, grid, args.start, "--start")
     goal = pose_index(robot, grid, args.goal, "--goal")
@@ -134,7 +137,7 @@ def _optimal(args: argparse.Namespace, robot: Robot, grid: Grid, costs: np.ndarr
             acceleration_limit=args.acceleration_limit, deadline_s=args.deadline,
         )  # fmt: skip
     except HostError as exc:
-        raise type(exc)(str(exc).replace("deadline:", "--deadline:", 1)) from exc
+        raise naming_option(exc) from exc
     traj = found.trajectory
     payload: dict[str, object] = {
         "method": OPTIMAL,

@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from host.arguments import add_acceleration_limit, duration_text, writable_path
+from host.arguments import acceleration_limit_of, add_acceleration_limit, duration_text, writable_path
 from host.errors import CliError, GridError
 from host.grid import Grid
 from protocol.robot import load_robot
@@ -52,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from host.trajectory import check_limits
 
     robot = load_robot(args.robot)
+    args.acceleration_limit = acceleration_limit_of(args, robot)  # the robot file's by default
     check_limits(robot.limits.velocity_rad_s, args.acceleration_limit, what="--acceleration-limit")
     try:
         grid = Grid.for_robot(robot, str(args.sweep_step))

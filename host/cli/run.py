@@ -3,7 +3,7 @@
 By default the controller is started in-process (firmware_sim's rig) on a python-can ``virtual``
 bus, in lockstep; the link options (:mod:`protocol.transport.options`: ``--serial URL``, or
 python-can's ``-i/-c/-b…`` and configuration) stream to one running elsewhere. ``--log`` writes a
-bus log of either. The work is done by
+bus log of either. The work is done by the front door's :func:`host.api.plan_move` and
 :class:`host.experiment.Experiment` on a :mod:`host.devices` controller; this module parses, calls
 and prints.
 """
@@ -16,7 +16,17 @@ import logging
 import sys
 from typing import TYPE_CHECKING
 
-from host.arguments import add_acceleration_limit, grid_for, point_deg, pose_index, step_deg, writable_path
+from host.api import plan_move
+from host.arguments import (
+    acceleration_limit_of,
+    add_acceleration_limit,
+    grid_for,
+    naming_option,
+    point_deg,
+    pose_index,
+    step_deg,
+    writable_path,
+)
 from host.devices import Controller, LinkedController, VirtualController
 from host.errors import CliError, HostError, RecordingError
 from host.experiment import Comparison, Experiment
@@ -113,9 +123,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 def run(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
-    grid = grid_for(robot, args.step, args.robot)
-    start = pose_index(robot, grid, args.start, "--start")
-    goal = pose_index(robot, grid, args.goal, "--goal")
+    args.acceleration_limit = acceleration_limit_of(args, robot)
+    grid = grid_for(robot, args.step, args.robot)  # the poses checked first, naming their options
+    pose_index(robot, grid, args.start, "--start")
+    pose_index(robot, grid, args.goal, "--goal")
     link = link_options(args)  # checked before anything is planned; opened after
     if link.node_given and link.kind is None:
         raise CliError("--node: selects an external controller; needs --serial or a CAN bus (-i/-c, --can)")
@@ -126,18 +137,19 @@ def run(args: argparse.Namespace) -> int:
     if args.log:
         writable_path(args.log, "--log")
     try:
-        experiment = Experiment(
-            robot,
-            grid,
-            start,
-            goal,
+        planned = plan_move(
+            args.start,
+            args.goal,
             [args.method, *args.compare],
+            robot=robot,
+            step_deg=args.step,
             acceleration_limit=args.acceleration_limit,
             stream_rate=args.stream_rate,
             deadline_s=args.deadline,
         )
     except HostError as exc:
-        raise CliError(_option_of(str(exc))) from exc
+        raise CliError(str(naming_option(exc))) from exc
+    experiment = Experiment(planned)
     tty = sys.stderr.isatty() and not args.json
 
     def progress(method: str, fraction: float) -> None:
@@ -155,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
         told = _close_telling(controller)
         if args.record and experiment.finished:
             told.append(_record_partial(args.record, experiment.result()))
-        raise type(exc)("; ".join([_option_of(str(exc)), *told])) from exc
+        raise type(exc)("; ".join([str(naming_option(exc)), *told])) from exc
     except BaseException:  # interrupted: keep what was measured before
         if tty:
             print(file=sys.stderr)
@@ -195,21 +207,6 @@ def run(args: argparse.Namespace) -> int:
     for sentence in lost:
         log.error("%s: no saving is reported", sentence)
     return NOT_A_RESULT if lost else 0
-
-
-def _option_of(message: str) -> str:
-    """A library message about a setting, naming the option that sets it (after the method a
-    message may start with)."""
-    head, _, rest = message.partition(": ")
-    about = rest if head in MOTION_METHODS else message
-    for setting, option in (
-        ("stream rate", "--stream-rate"),
-        ("deadline", "--deadline"),
-        ("acceleration limit", "--acceleration-limit"),
-    ):
-        if about.startswith(setting + ":"):
-            return option + about[len(setting) :]
-    return message
 
 
 def _controller(link: LinkOptions, transport: str, robot: Robot, firmware: FirmwareName | None) -> Controller:
@@ -292,7 +289,8 @@ def render(comparison: Comparison, args: argparse.Namespace) -> str:
     lines = [
         f"({s1:g}°, {s2:g}°) → ({g1:g}°, {g2:g}°), velocity ≤ "
         f"{comparison.robot.limits.velocity_rad_s:g} rad/s, acceleration ≤ "
-        f"{args.acceleration_limit:g} rad/s², {args.stream_rate} setpoints/s over {link}",
+        f"{comparison.settings['acceleration_limit_rad_s2']:g} rad/s², {args.stream_rate} setpoints/s over "
+        f"{link}",
         *paths_table(report_of(comparison)),
         f"{comparison.device_s:.2f} s of controller time in {comparison.wall_s:.2f} s "
         f"({_times(comparison.device_s / comparison.wall_s)} real time)",
