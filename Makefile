@@ -1,8 +1,9 @@
 # Two commands do all set-up on a fresh machine: `make demo` and `make test`.
 # Each creates the virtual environment .venv (Python >= 3.11) on first use and installs the project
 # into it, building the two compiled kernels (planner search, rig hardware) when a C compiler is there:
-# `make demo` what running it needs, `make test` the test extras too (pytest, ruff, mypy, the
-# reference libraries).
+# `make demo` what running it needs (no extra: the demo plans, runs and records), `make test` the
+# test extras too (pytest, ruff, mypy, the reference libraries, and the atlas extra: dask and pyarrow,
+# which the test extra names as armsim[atlas]).
 #
 # The install is editable in setuptools' compat mode: a static .pth entry for the source tree, where
 # the default mode's import finder made every start-up of the programs 25 ms longer. setuptools warns

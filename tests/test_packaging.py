@@ -299,6 +299,41 @@ def test_default_paths_run_without_the_posix_only_modules(tmp_path: Path) -> Non
         assert written.stat().st_mode & 0o777 == 0o600
 
 
+# --- without the atlas extra -----------------------------------------------------------------------
+
+WITHOUT_ATLAS = """
+    import contextlib, io, json, sys
+    for name in ("dask", "distributed"):  # what `pip install .` without [atlas] lacks
+        sys.modules[name] = None
+    from host.cli import main
+
+    results = {}
+    for name, argv in (
+        ("plan", ["plan", "--start", "0,0", "--goal", "90,0", "--step", "5", "--json"]),
+        ("run", ["run", "--start", "0,0", "--goal", "10,0", "--method", "linear", "--json"]),
+        ("atlas", ["atlas", "--moves", "2"]),
+        ("atlas report", ["atlas", "report", "nowhere"]),
+    ):
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = main(argv)
+        results[name] = (code, out.getvalue(), err.getvalue())
+    results["loaded"] = sorted(n for n in ("dask", "distributed") if sys.modules.get(n))
+    print(json.dumps(results))
+"""
+
+
+def test_plan_and_run_need_no_atlas_extra_and_atlas_names_it(tmp_path: Path) -> None:
+    results = json.loads(run_python(WITHOUT_ATLAS, cwd=tmp_path))
+    assert results["loaded"] == []
+    for name in ("plan", "run"):
+        assert results[name][0] == 0 and json.loads(results[name][1]), results[name]
+    for name in ("atlas", "atlas report"):
+        code, out, err = results[name]
+        assert code == 1 and out == "" and err.count("\n") == 1, results[name]
+        assert err == "error: the atlas needs dask, distributed, not installed: pip install 'armsim[atlas]'\n"
+
+
 def test_json_files_get_the_mode_open_would_give(tmp_path: Path) -> None:
     from host.arguments import write_json_file
 

@@ -22,4 +22,32 @@ That read takes every file in DIR (a copied batch file too, which would count it
 a directory holding a file that is not one of its batches or a move twice, naming the files
 (``armhost atlas report`` and ``--resume`` read through it): a directory it accepts reads back with
 pyarrow alone, each move once.
+
+The atlas needs the ``atlas`` extra (dask's ``distributed`` and pyarrow), which planning and
+running a move do not: :func:`require_extra` says how to install what is missing.
 """
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+
+from host.errors import AtlasError
+
+__all__ = ["EXTRA_MODULES", "require_extra"]
+
+EXTRA_MODULES = ("dask", "distributed", "pyarrow")  # what ``pip install 'armsim[atlas]'`` brings
+
+
+def _installed(name: str) -> bool:
+    if name in sys.modules:  # None there: an import that is blocked
+        return sys.modules[name] is not None
+    return importlib.util.find_spec(name) is not None
+
+
+def require_extra() -> None:
+    """Raise :class:`~host.errors.AtlasError` naming the modules of the ``atlas`` extra that are not
+    installed, and the command that installs them."""
+    missing = [name for name in EXTRA_MODULES if not _installed(name)]
+    if missing:
+        raise AtlasError(f"the atlas needs {', '.join(missing)}, not installed: pip install 'armsim[atlas]'")

@@ -178,6 +178,9 @@ def _moves(args: argparse.Namespace, robot: Any, grid: Any) -> tuple[list[Any], 
 
 
 def run(args: argparse.Namespace) -> int:
+    from host.atlas import require_extra
+
+    require_extra()  # before the modules that import it
     from host.arguments import grid_for
     from host.atlas.engine import DEFAULT_METHODS, Job, Settings, batches, code_version, eta, run_atlas
     from host.atlas.moves import index_moves
@@ -278,6 +281,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def report_command(args: argparse.Namespace) -> int:
+    from host.atlas import require_extra
+
+    require_extra()  # before the modules that import it
     from host.atlas.report import atlas_summary, render
     from host.atlas.store import MANIFEST, read_table
 
