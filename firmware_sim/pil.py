@@ -314,6 +314,7 @@ class PilDevice:
         self.protocol_in = self.protocol_out = 0  # the protocol's bytes each way so far
         # the exchanges' wall time, those that carried host bytes (and waited for UART0) apart
         self.paced_ticks, self.paced_s, self.plain_ticks, self.plain_s = 0, 0.0, 0, 0.0
+        self.longest_s, self.longest_tick, self.longest_bytes = 0.0, 0, 0
 
     # the Device protocol
     @property
@@ -384,6 +385,8 @@ class PilDevice:
         self.emulator.send(bytes(frame))
         r = _Reader(self.emulator.receive())
         took = time.perf_counter() - began
+        if took > self.longest_s:
+            self.longest_s, self.longest_tick, self.longest_bytes = took, self.tick, forwarded
         if forwarded:
             self.paced_ticks += 1
             self.paced_s += took
@@ -415,7 +418,8 @@ class PilDevice:
         return (
             f"{self.protocol_in} bytes from the host in {self.paced_ticks} ticks, each waiting for UART0 "
             f"to take them ({paced:.2f} ms an exchange, {plain:.2f} ms without), "
-            f"{self.protocol_out} bytes to the host"
+            f"{self.protocol_out} bytes to the host; the longest exchange {self.longest_s * 1e3:.1f} ms "
+            f"(tick {self.longest_tick}, {self.longest_bytes} bytes from the host)"
         )
 
     def stats(self) -> PilStats:

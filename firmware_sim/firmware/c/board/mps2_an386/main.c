@@ -247,6 +247,23 @@ static void run_tick(struct pil_reader *r, uint8_t head)
     answer(&w, pil_end(&w));
 }
 
+/* Whether the waiting tick's main loop parses what it would with every forwarded byte in the ring
+ * (the in-process link's socket pair has them all): they are all in (mod 2^32: the difference,
+ * signed), or the ring holds at least a tick's budget of them and all that are still on their way
+ * fit beside what it holds (so none would be dropped either way). Then the budget's bytes parsed,
+ * and so the acknowledgements, come a tick at a time while a burst is still crossing the UART. */
+static bool tick_may_run(void)
+{
+    int32_t outstanding = (int32_t)(board_rx_due - board_rx_count);
+    const struct fw_device *dev = &board_device;
+
+    if (outstanding <= 0) {
+        return true;
+    }
+    return dev->rx_count >= dev->config.rx_per_tick &&
+           (uint32_t)outstanding + dev->rx_count <= (uint32_t)dev->config.rx_capacity;
+}
+
 /* A tick's frame begins with the protocol bytes the bridge forwarded to UART0 since the last one:
  * the tick waits (in main) until UART0 has received them all, so that emulated time never runs
  * ahead of the host's bytes (docs/PIL.md, pacing). */
@@ -307,8 +324,7 @@ int main(void)
             }
         }
         if (board_tick_waiting) {
-            /* every byte forwarded before the frame is in (mod 2^32: the difference, signed) */
-            if ((int32_t)(board_rx_count - board_rx_due) >= 0) {
+            if (tick_may_run()) {
                 struct pil_reader r = {board_plant_rx.frame, board_plant_rx.have, board_tick_at, false};
                 board_tick_waiting = false;
                 run_tick(&r, board_plant_rx.frame[0]);
