@@ -21,17 +21,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from host.baselines import LINEAR
-from host.devices import Controller, VirtualController
+from host.devices import Controller, FirmwareName, VirtualController
 from host.experiment import Comparison, ComparisonPlan, Experiment, Progress, plan_comparison
 from host.grid import Grid, Point, pose_index
 from host.optimal import OPTIMAL
 from protocol.robot import Robot, load_robot
-
-if TYPE_CHECKING:
-    from firmware_sim.firmware.native import FirmwareName
 
 __all__ = ["DEFAULT_METHODS", "compare", "plan_move", "run_plan"]
 

@@ -21,7 +21,7 @@ import os
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from types import TracebackType
-from typing import TYPE_CHECKING
+from typing import Literal
 
 from host.errors import StreamError
 from host.streaming import PathSamples, move_to, stream
@@ -31,10 +31,9 @@ from protocol.robot import Robot
 from protocol.session import DeviceConfig, HostClient
 from protocol.transport.base import FrameListener, Transport
 
-if TYPE_CHECKING:
-    from firmware_sim.firmware.native import FirmwareName
+__all__ = ["DEFAULT_NODE", "Controller", "FirmwareName", "LinkedController", "VirtualController"]
 
-__all__ = ["DEFAULT_NODE", "Controller", "LinkedController", "VirtualController"]
+FirmwareName = Literal["c", "python"]  # the in-process controller's firmware (firmware_sim's names)
 
 log = logging.getLogger(__name__)
 

@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import textwrap
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,6 +23,7 @@ from host.experiment import Comparison, Experiment, plan_comparison
 from host.grid import Grid
 from host.sweep import SweepResult
 from host.trajectory import check_limits, from_path
+from protocol.arm import ArmDynamics, ArmParameters
 from protocol.robot import Robot
 
 __all__ = ["Reproduction", "inertia_share", "render", "reproduce", "torque_squared"]
@@ -32,12 +34,11 @@ PAPER_SAVING_PCT = 5.0
 
 def inertia_share(robot: Robot, acceleration_limit: float, rotor_inertia: float = 0.0) -> dict[str, float]:
     """Eq. 12–13 on the V-path (0,0)→(45,45)→(90,0) at the velocity limit: E_ic / (E_ic + E_g)."""
-    from firmware_sim.plant import ArmParameters, ArmPlant
-
     k = np.arange(91)
     path = np.radians(np.stack([k, np.where(k <= 45, k, 90 - k)], axis=1))
     traj = from_path(path, velocity_limit=robot.limits.velocity_rad_s, acceleration_limit=acceleration_limit)
-    plant = ArmPlant(ArmParameters(robot.m1, robot.m2, robot.l1, robot.l2, robot.g, (rotor_inertia,) * 3))
+    arm = ArmParameters.of(robot, arm_only=True)
+    plant = ArmDynamics(dataclasses.replace(arm, rotor_inertia=(rotor_inertia,) * 3))
     e_ic = e_g = 0.0
     dt = 1.0 / traj.rate_hz
     for q, qd, qdd in zip(traj.q, traj.qd, traj.qdd, strict=True):
@@ -59,9 +60,7 @@ def inertia_share(robot: Robot, acceleration_limit: float, rotor_inertia: float 
 
 def torque_squared(robot: Robot, traj: Any) -> float:
     """∫|τ|² dt of the arm alone (M q̈ + C + G, θ0 at rest) along a trajectory, N²·m²·s."""
-    from firmware_sim.plant import ArmParameters, ArmPlant
-
-    plant = ArmPlant(ArmParameters(robot.m1, robot.m2, robot.l1, robot.l2, robot.g))
+    plant = ArmDynamics(ArmParameters.of(robot, arm_only=True))
     total = 0.0
     for q, qd, qdd in zip(traj.q, traj.qd, traj.qdd, strict=True):
         tau = plant.inverse_dynamics((0.0, q[0], q[1]), (0.0, qd[0], qd[1]), (0.0, qdd[0], qdd[1]))

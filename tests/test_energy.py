@@ -31,14 +31,7 @@ from protocol.robot import Robot
 
 
 def plant_of(robot: Robot) -> ArmPlant:
-    a = robot.actuator
-    jr = a.reflected_inertia
-    return ArmPlant(
-        ArmParameters(
-            robot.m1, robot.m2, robot.l1, robot.l2, robot.g, (jr,) * 3, (a.viscous_nm_s_per_rad,) * 3,
-            (a.coulomb_nm,) * 3,
-        )
-    )  # fmt: skip
+    return ArmPlant(ArmParameters.of(robot))
 
 
 def test_torques_are_the_simulators_inverse_dynamics_plus_friction(robot: Robot) -> None:

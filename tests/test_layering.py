@@ -1,5 +1,6 @@
-"""The folder layout is the architecture: the simulator and the protocol never import the host, and
-the protocol never imports the simulator (checked on the source, every import statement)."""
+"""The folder layout is the architecture: the simulator and the protocol never import the host, the
+protocol never imports the simulator, and the host imports the simulator only in the modules that
+start one (checked on the source, every import statement)."""
 
 from __future__ import annotations
 
@@ -136,3 +137,19 @@ def test_library_code_never_prints() -> None:
             if lines:
                 bad[str(rel)] = lines
     assert not bad, bad
+
+
+# The host's modules that start a simulated device for the user: the in-process controller
+# (devices.py) and the pose-holding sweep. No other host module imports the simulator, not even for
+# a type: the arm's dynamics both sides use live in protocol.arm.
+STARTS_A_SIMULATOR = {"host.devices", "host.sweep"}
+
+
+def test_the_host_imports_the_simulator_only_where_it_starts_one() -> None:
+    graph = {module_name(path): imported_modules(path) for path in sorted((ROOT / "host").rglob("*.py"))}
+    importing = {
+        name: sorted(m for m in deps if m.split(".")[0] == "firmware_sim") for name, deps in graph.items()
+    }
+    bad = {name: deps for name, deps in importing.items() if deps and name not in STARTS_A_SIMULATOR}
+    assert not bad, f"host modules importing the simulator: {bad}"
+    assert all(importing[name] for name in STARTS_A_SIMULATOR)  # the rule names no stale module

@@ -14,7 +14,6 @@ import argparse
 import json
 import logging
 import sys
-from typing import TYPE_CHECKING
 
 from host.api import plan_move
 from host.arguments import (
@@ -27,16 +26,13 @@ from host.arguments import (
     step_deg,
     writable_path,
 )
-from host.devices import Controller, LinkedController, VirtualController
+from host.devices import Controller, FirmwareName, LinkedController, VirtualController
 from host.errors import CliError, HostError, RecordingError
 from host.experiment import Comparison, Experiment
 from host.optimal import MOTION_METHODS, OPTIMAL
 from host.report import not_followed, off_prediction, paths_table, report_of, summary_json
 from protocol.robot import Robot, load_robot
 from protocol.transport.options import LinkOptions, add_link_arguments, link_options, open_link, open_log
-
-if TYPE_CHECKING:
-    from firmware_sim.firmware.native import FirmwareName
 
 __all__ = ["add_parser", "run"]
 
