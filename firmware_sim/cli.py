@@ -18,8 +18,10 @@ Python model it is held to bit for bit; the start-up line says which runs.
 ``--target qemu`` runs the firmware image itself on QEMU's emulated Cortex-M4 (``mps2-an386``,
 ``make image``; the Debian package qemu-system-arm), the plant in this process, one frame each way
 on its second UART every tick (docs/PIL.md): a processor in the loop. Its protocol UART is presented
-as a pty (``--serial pty``, the default there), and it runs in lockstep unless ``--realtime``; on
-exit it adds the instructions per ISR the emulator saw and QEMU's start-up time.
+as a pty (``--serial pty``, the default there), and it runs in lockstep unless ``--realtime``. The
+protocol is paced: a tick waits until the emulated UART has taken what its main loop needs of the
+host's bytes, and what it sent is on the pty before the next (Telemetry is not decimated). On exit
+it adds the instructions per ISR the emulator saw, the protocol's bytes and QEMU's start-up time.
 
 ``--realtime`` (the default but for ``--target qemu``) paces the 1 kHz control interrupt by the
 wall clock; ``--lockstep`` runs ticks as fast as possible. A status line is printed every
