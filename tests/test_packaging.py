@@ -335,7 +335,7 @@ def test_plan_and_run_need_no_atlas_extra_and_atlas_names_it(tmp_path: Path) -> 
 
 
 def test_json_files_get_the_mode_open_would_give(tmp_path: Path) -> None:
-    from host.arguments import write_json_file
+    from host.files import write_json_file
 
     write_json_file(tmp_path / "x.json", {"a": 1})
     assert json.loads((tmp_path / "x.json").read_text(encoding="utf-8")) == {"a": 1}

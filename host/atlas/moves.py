@@ -203,7 +203,7 @@ def index_moves(
 ) -> list[tuple[tuple[int, int], tuple[int, int]]]:
     """The grid indices (start, goal) of every move; :class:`AtlasError` naming ``what`` and the move
     if a pose is outside the joint limits or off the grid, or a move goes nowhere."""
-    from host.arguments import pose_index  # the CLI's pose check, one source of its messages
+    from host.grid import pose_index  # the CLI's pose check too, one source of its messages
 
     out = []
     for m in moves:

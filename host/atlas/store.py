@@ -5,7 +5,7 @@
   starts; a resume must bring the same moves, settings and robot, or it is refused.
 - ``batch-<first move>-<moves>.parquet``: one file per finished batch, every row of its moves (one
   per move × method, :data:`SCHEMA`). Written to a hidden temporary name in the directory, synced
-  and renamed (:func:`host.arguments.write_atomically`): a reader, or a resume after a SIGKILL at
+  and renamed (:func:`host.files.write_atomically`): a reader, or a resume after a SIGKILL at
   any moment, sees a batch whole or not at all. A leftover temporary file (the kill came mid-write)
   is removed on the next open.
 
@@ -37,9 +37,9 @@ import pyarrow as pa  # type: ignore[import-untyped]
 import pyarrow.dataset as ds  # type: ignore[import-untyped]
 import pyarrow.parquet as pq  # type: ignore[import-untyped]
 
-from host.arguments import write_atomically
 from host.atlas.moves import Move
 from host.errors import AtlasError
+from host.files import write_atomically
 
 __all__ = ["FORMAT", "MANIFEST", "SCHEMA", "Store", "read_table"]
 
