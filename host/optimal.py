@@ -28,6 +28,7 @@ import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NoReturn
 
 import numpy as np
 
@@ -339,17 +340,7 @@ def optimal_motion(
     linear = next(t for t in traces if "linear" in t.name.split(" = "))
     assert linear.project is not None
     if start == goal:
-        still = linear.project
-        energy = window_energy(robot, still, window_for(deadline_s or 0.0))
-        only = Candidate(
-            "linear", linear.path_deg, energy.supply_j, still.duration_s, energy.supply_j, still.duration_s,
-            energy.supply_j,
-        )  # fmt: skip
-        timings["total"] = (clock() - began) * 1e3
-        return OptimalMotion(
-            still, HOLD, energy, energy.window_s, deadline_s or 0.0, energy.supply_j, energy.supply_j,
-            (only,), timings,
-        )  # fmt: skip
+        return _holding_still(robot, linear, deadline_s, timings, lambda: (clock() - began) * 1e3)
     deadline = linear.project.duration_s if deadline_s is None else float(deadline_s)
     if not (math.isfinite(deadline) and deadline > 0):
         raise TrajectoryError(
@@ -375,7 +366,75 @@ def optimal_motion(
         for t in traces
         if t.project is not None and t.project.duration_s <= deadline + 1e-9
     ]
-    planned = {id(t): e.supply_j for t, e in arriving}
+    ranked = _screened(traces, linear, {id(t): e.supply_j for t, e in arriving}, timed)
+    timings["screen"] = (clock() - t0) * 1e3
+    if not ranked:
+        _no_motion_arrives(robot, linear, acceleration_limit, deadline)
+    best = ranked[0]
+    final = _reshaped(robot, best, linear, traces, acceleration_limit, timed, timings, clock, refine=refine)
+    t0 = clock()
+    result, chosen, floor = _finely_timed((final, best, linear), linear, timed, 3 if hold_copper > 0 else 2)
+    trajectory, energy = result.trajectory, result.energy
+    slowed_j: float | None = None
+    slow = _slowed(robot, linear, deadline, window, acceleration_limit)
+    if slow is not None:  # the straight line slowed to the deadline is a motion too
+        arriving.append(slow)
+        slowed_j = slow[1].supply_j
+        traces.append(slow[0])
+    if arriving:  # a candidate as planned is itself a motion: it stands where no timing spends less
+        t, as_planned = min(arriving, key=lambda pair: pair[1].supply_j)
+        if t.project is not None and as_planned.supply_j < energy.supply_j:
+            trajectory, energy, chosen = t.project, as_planned, f"{t.name}, {AS_PLANNED}"
+    timings["timing"] = (clock() - t0) * 1e3
+    baseline = window_energy(robot, linear.project, window).supply_j
+    candidates = tuple(_summary(robot, t, window, deadline) for t in traces)
+    timings["total"] = (clock() - began) * 1e3
+    return OptimalMotion(
+        trajectory,
+        chosen,
+        energy,
+        window,
+        deadline,
+        baseline,
+        floor,
+        candidates,
+        timings,
+        steps[0],
+        slowed_j,
+    )
+
+
+Timed = Callable[[np.ndarray, int, int], TimeScaling]  # a trace timed at so many stations and rounds
+
+
+def _holding_still(
+    robot: Robot,
+    linear: _Trace,
+    deadline_s: float | None,
+    timings: dict[str, float],
+    total_ms: Callable[[], float],
+) -> OptimalMotion:
+    """The answer where start and goal are the same pose: hold it until the deadline."""
+    assert linear.project is not None
+    still = linear.project
+    energy = window_energy(robot, still, window_for(deadline_s or 0.0))
+    only = Candidate(
+        "linear", linear.path_deg, energy.supply_j, still.duration_s, energy.supply_j, still.duration_s,
+        energy.supply_j,
+    )  # fmt: skip
+    timings["total"] = total_ms()
+    return OptimalMotion(
+        still, HOLD, energy, energy.window_s, deadline_s or 0.0, energy.supply_j, energy.supply_j,
+        (only,), timings,
+    )  # fmt: skip
+
+
+def _screened(traces: list[_Trace], linear: _Trace, planned: dict[int, float], timed: Timed) -> list[_Trace]:
+    """The candidates timed coarsely, cheapest first: those that arrive as planned, the cheapest as
+    planned first, and where it cannot be timed, those it excluded (costing more than
+    :data:`PLANNED_SPREAD` above it as planned). Each candidate not timed, or whose timing failed,
+    keeps why in its ``note``. Raises the :class:`MotionInfeasibleError` of the last candidate the
+    actuators could not follow where none could be timed."""
     infeasible: MotionInfeasibleError | None = None
     tried: set[int] = set()  # candidates whose timing was attempted
 
@@ -400,22 +459,42 @@ def optimal_motion(
         if id(t) not in tried:
             excess = 100 * (planned[id(t)] / cheapest - 1)
             t.note = f"not timed: as planned it costs {excess:.1f}% more than the cheapest candidate"
-    timings["screen"] = (clock() - t0) * 1e3
     ranked = sorted((t for t in traces if t.screened is not None), key=lambda t: t.screened.energy.supply_j)  # type: ignore[union-attr]
-    if not ranked:
-        if infeasible is not None:
-            raise infeasible
-        if linear.path_deg is not None:  # the straight line as planned may be beyond the actuators
-            checked_from_path(
-                robot,
-                np.radians(linear.path_deg),
-                velocity_limit=robot.limits.velocity_rad_s,
-                acceleration_limit=acceleration_limit,
-            )
-        raise TrajectoryError(
-            f"no motion arrives by {deadline:.3f} s{_needs(linear.note, deadline)}", setting="deadline"
+    if not ranked and infeasible is not None:
+        raise infeasible
+    return ranked
+
+
+def _no_motion_arrives(robot: Robot, linear: _Trace, acceleration_limit: float, deadline: float) -> NoReturn:
+    """Raise why no candidate could be timed to arrive by ``deadline``: the straight line beyond the
+    actuators as planned (:class:`MotionInfeasibleError`), or the deadline (what the line needs)."""
+    if linear.path_deg is not None:  # the straight line as planned may be beyond the actuators
+        checked_from_path(
+            robot,
+            np.radians(linear.path_deg),
+            velocity_limit=robot.limits.velocity_rad_s,
+            acceleration_limit=acceleration_limit,
         )
-    best = ranked[0]
+    raise TrajectoryError(
+        f"no motion arrives by {deadline:.3f} s{_needs(linear.note, deadline)}", setting="deadline"
+    )
+
+
+def _reshaped(
+    robot: Robot,
+    best: _Trace,
+    linear: _Trace,
+    traces: list[_Trace],
+    acceleration_limit: float,
+    timed: Timed,
+    timings: dict[str, float],
+    clock: Callable[[], float],
+    *,
+    refine: bool,
+) -> _Trace:
+    """With ``refine``, ``best`` refined (its rounding, :func:`_refine`) and then bent where the
+    timing says it pays (:func:`_bend`); each new shape is timed coarsely and added to ``traces``.
+    Without, ``best`` itself (the times of the steps, 0, recorded all the same)."""
     t0 = clock()
     final = best
 
@@ -443,10 +522,18 @@ def optimal_motion(
             final.screened = timed(final.trace, SCREEN_STATIONS, 1)
             traces.append(final)
     timings["bend"] = (clock() - t0) * 1e3
-    t0 = clock()
-    rounds = 3 if hold_copper > 0 else 2
+    return final
+
+
+def _finely_timed(
+    order: tuple[_Trace, ...], linear: _Trace, timed: Timed, rounds: int
+) -> tuple[TimeScaling, str, float]:
+    """The finest timing of the first of ``order`` that times (falling back if one fails), never
+    spending more than the straight line timed finely: (the timing, its candidate's name, the
+    straight line's finely timed energy: the floor of every answer, inf where it was not timed)."""
     result: TimeScaling | None = None
-    for t in (final, best, linear):  # the finest timing of the best, falling back if it fails
+    chosen = ""
+    for t in order:
         if t.screened is None:
             continue
         try:
@@ -465,45 +552,29 @@ def optimal_motion(
         floor = linear.timed.energy.supply_j
         if result.energy.supply_j > floor:
             chosen, result = linear.name, linear.timed
-    trajectory, energy = result.trajectory, result.energy
-    slowed_j: float | None = None
-    if linear.path_deg is not None:  # the straight line slowed to the deadline is a motion too
-        try:
-            slowed = slowed_line(
-                robot,
-                np.radians(linear.path_deg),
-                deadline,
-                velocity_limit=robot.limits.velocity_rad_s,
-                acceleration_limit=acceleration_limit,
-            )
-        except MotionInfeasibleError:
-            slowed = None
-        if slowed is not None:
-            slow = _Trace(SLOWED, linear.path_deg, slowed.q, slowed)
-            arriving.append((slow, window_energy(robot, slowed, window)))
-            slowed_j = arriving[-1][1].supply_j
-            traces.append(slow)
-    if arriving:  # a candidate as planned is itself a motion: it stands where no timing spends less
-        t, as_planned = min(arriving, key=lambda pair: pair[1].supply_j)
-        if t.project is not None and as_planned.supply_j < energy.supply_j:
-            trajectory, energy, chosen = t.project, as_planned, f"{t.name}, {AS_PLANNED}"
-    timings["timing"] = (clock() - t0) * 1e3
-    baseline = window_energy(robot, linear.project, window).supply_j
-    candidates = tuple(_summary(robot, t, window, deadline) for t in traces)
-    timings["total"] = (clock() - began) * 1e3
-    return OptimalMotion(
-        trajectory,
-        chosen,
-        energy,
-        window,
-        deadline,
-        baseline,
-        floor,
-        candidates,
-        timings,
-        steps[0],
-        slowed_j,
-    )
+    return result, chosen, floor
+
+
+def _slowed(
+    robot: Robot, linear: _Trace, deadline: float, window: float, acceleration_limit: float
+) -> tuple[_Trace, WindowEnergy] | None:
+    """The straight line slowed uniformly to the deadline, with its energies over ``window``, or
+    ``None`` where it cannot be slowed or followed."""
+    if linear.path_deg is None:
+        return None
+    try:
+        slowed = slowed_line(
+            robot,
+            np.radians(linear.path_deg),
+            deadline,
+            velocity_limit=robot.limits.velocity_rad_s,
+            acceleration_limit=acceleration_limit,
+        )
+    except MotionInfeasibleError:
+        return None
+    if slowed is None:
+        return None
+    return _Trace(SLOWED, linear.path_deg, slowed.q, slowed), window_energy(robot, slowed, window)
 
 
 # What host.timing.optimal_timing says of a path that misses its deadline: the time its speed

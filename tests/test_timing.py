@@ -12,7 +12,8 @@ import pytest
 
 from host.energy import check_trajectory, window_energy
 from host.errors import MotionInfeasibleError, TrajectoryError
-from host.timing import SmoothPath, _PhasePlane, _positions, _stations, optimal_timing
+from host.phase_plane import PhasePlane
+from host.timing import SmoothPath, _positions, _stations, optimal_timing
 from host.trajectory import from_path, from_positions
 from protocol.robot import Robot
 
@@ -46,7 +47,7 @@ def test_the_spline_follows_a_smooth_curve_by_arc_length() -> None:
 def test_the_barrier_methods_derivatives_are_the_objectives(robot: Robot) -> None:
     traj = from_path(v_path(), velocity_limit=2.1, acceleration_limit=15.0)
     st = _stations(robot, SmoothPath.through(traj.q), 12)
-    problem = _PhasePlane(robot, st, vmax=2.1, amax=20.0, t_max=2.0)
+    problem = PhasePlane(robot, st, vmax=2.1, amax=20.0, t_max=2.0)
     b = problem.start()
     g_e, d_e, o_e, g_t, d_t, _ = problem._derivatives(b)
     eps = 1e-6
