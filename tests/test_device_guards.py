@@ -158,10 +158,14 @@ def test_a_host_that_sees_another_host_command_the_controller_fails(robot: Robot
     other = CanTransport.open(channel=first.channel)
     try:
         other.send(Command(CommandCode.STOP, 9))  # a host that never said Hello
-        with pytest.raises(SessionError, match="another host is sending Commands"):
+
+        def ticks() -> None:
             for _ in range(20):
                 first.tick()
                 first.host.pump()
+
+        with pytest.raises(SessionError, match="another host is sending Commands"):
+            ticks()
     finally:
         other.close()
         first.close()

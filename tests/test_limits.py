@@ -38,9 +38,9 @@ def test_limits_are_whole_counts_rounded_outward() -> None:
     assert (limits.position_min, limits.position_max) == ((0,), (1000000,))
     assert (limits.tolerance, limits.velocity) == (4000, 2100)
     assert Limits.from_radians([(0.0, 1.0)], 2.1236).velocity == 2124
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="not a range"):
         Limits.from_radians([(1.0, 0.0)], 2.1)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="not a non-negative number"):
         Limits.from_radians([(0.0, 1.0)], -1.0)
 
 

@@ -211,8 +211,7 @@ def test_out_of_range_setpoint_is_rejected_never_applied() -> None:
     rig.host.submit(rig.now + 4, (2.0, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3)
     rig.host.submit(rig.now + 5, (0.6, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3)
     with pytest.raises(DeviceFaultError, match="joint position limit") as err:
-        for _ in range(50):
-            rig.run(1)
+        rig.run(50)
     assert err.value.code == FaultCode.POSITION_LIMIT
     # the refused one and everything after it never reach the arm; the fault also drops the FIFO
     assert [sp.position[0] for sp in rig.applied] in ([], [0.5])
