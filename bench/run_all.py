@@ -44,12 +44,60 @@ def main() -> int:
     firmware = run("bench_firmware.py", "--seconds", "1" if quick else "5")
     realtime = run("bench_realtime.py", "--seconds", "2" if quick else "10", "--runs", "1" if quick else "3")
     fz = fuzz(20_000 if quick else 1_000_000)
+    rows, checks = _rows(planner, protocol, firmware, realtime, fz)
+    # --quick shortens the runs these targets are defined over (10 s of pacing, 1M fuzz inputs): their
+    # rows are smoke figures, not measurements of the target.
+    short = {10, 11, 12} if quick else set()
+    table = [
+        (*row, "-" if ok is None else "not measured (--quick)" if k in short else "yes" if ok else "NO")
+        for k, (row, ok) in enumerate(zip(rows, checks, strict=True))
+    ]
+    header = ("benchmark", "ours", "anchor / limit", "ratio", "target", "holds")
+    widths = [max(len(r[k]) for r in [*table, header]) for k in range(6)]
+    for row in (header, *table):
+        print("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip())
+    missed = [
+        row[0] for k, (row, ok) in enumerate(zip(rows, checks, strict=True)) if ok is False and k not in short
+    ]
+    print(f"(all in {time.perf_counter() - began:.0f} s; machine: {planner['machine']})")
+    print("targets not met: " + "; ".join(missed) if missed else "every target met")
+    return 0
+
+
+Row = tuple[str, str, str, str, str]
+
+
+def _rows(
+    planner: dict[str, Any],
+    protocol: dict[str, Any],
+    firmware: dict[str, Any],
+    realtime: dict[str, Any],
+    fz: dict[str, Any],
+) -> tuple[list[Row], list[bool | None]]:
+    """The table's rows (benchmark, ours, anchor or limit, ratio, target) and whether each meets its
+    target (``None``: the row has no target)."""
     grid01 = planner["planner_vs_mcp"][0]
     grid1 = planner["planner_vs_mcp"][1]
     codec = protocol["setpoint encode+decode"]
     can_s = protocol["streaming, virtual CAN bus"]
     pty_s = protocol["streaming, pty + serial framing"]
-    rows = [
+    # Whether each row meets its target, in the order of the rows (None: the row has no target).
+    checks: list[bool | None] = [
+        grid01["ratio"] <= 0.2,
+        grid1["ours_ms"] <= 2.0,
+        planner["equal_time_1deg_ms"] <= 20.0,
+        planner["armhost_plan_cold_start_ms"] < 1000.0,
+        codec["ours"] >= 200_000,
+        can_s["ours"] >= 5_000,
+        pty_s["ours"] >= 5_000,
+        firmware["direct_rtf"] >= 20.0,
+        None,
+        None,
+        realtime["p99_ms"] < 0.5,
+        realtime["overruns"] == 0,
+        fz["violations"] == 0 and fz["inputs"] >= 1_000_000,
+    ]
+    rows: list[Row] = [
         (
             "planner exact, 0.1° grid (6.5 M nodes)",
             f"{grid01['ours_ms']:.1f} ms",
@@ -81,6 +129,13 @@ def main() -> int:
             f"{pty_s['ours'] / pty_s['limit']:.1f}×",
             "≥ 5k/s",
         ),
+    ]
+    return [*rows, *_rig_rows(firmware, realtime, fz)], checks
+
+
+def _rig_rows(firmware: dict[str, Any], realtime: dict[str, Any], fz: dict[str, Any]) -> list[Row]:
+    """The rows of the rig: lockstep speed, the ISR's budget, real-time pacing and the fuzzer."""
+    return [
         (
             "lockstep, ISR + plant + analyzer",
             f"{firmware['direct_rtf']:.1f}× real time",
@@ -126,39 +181,6 @@ def main() -> int:
             "≥ 1M, 0 violations",
         ),
     ]
-    # Whether each row meets its target, in the order of the rows (None: the row has no target).
-    checks: list[bool | None] = [
-        grid01["ratio"] <= 0.2,
-        grid1["ours_ms"] <= 2.0,
-        planner["equal_time_1deg_ms"] <= 20.0,
-        planner["armhost_plan_cold_start_ms"] < 1000.0,
-        codec["ours"] >= 200_000,
-        can_s["ours"] >= 5_000,
-        pty_s["ours"] >= 5_000,
-        firmware["direct_rtf"] >= 20.0,
-        None,
-        None,
-        realtime["p99_ms"] < 0.5,
-        realtime["overruns"] == 0,
-        fz["violations"] == 0 and fz["inputs"] >= 1_000_000,
-    ]
-    # --quick shortens the runs these targets are defined over (10 s of pacing, 1M fuzz inputs): their
-    # rows are smoke figures, not measurements of the target.
-    short = {10, 11, 12} if quick else set()
-    table = [
-        (*row, "-" if ok is None else "not measured (--quick)" if k in short else "yes" if ok else "NO")
-        for k, (row, ok) in enumerate(zip(rows, checks, strict=True))
-    ]
-    header = ("benchmark", "ours", "anchor / limit", "ratio", "target", "holds")
-    widths = [max(len(r[k]) for r in [*table, header]) for k in range(6)]
-    for row in (header, *table):
-        print("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip())
-    missed = [
-        row[0] for k, (row, ok) in enumerate(zip(rows, checks, strict=True)) if ok is False and k not in short
-    ]
-    print(f"(all in {time.perf_counter() - began:.0f} s; machine: {planner['machine']})")
-    print("targets not met: " + "; ".join(missed) if missed else "every target met")
-    return 0
 
 
 if __name__ == "__main__":

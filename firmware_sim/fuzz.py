@@ -222,50 +222,10 @@ def fuzz(n: int, seed: int = 0, robot: Robot | None = None, *, native: bool = Fa
     twin: _EndpointTwin | None = None
     if native:  # the C session endpoint on a link of its own, fed the same inputs
         twin = _EndpointTwin(config, guard._validate)
-    next_seq = 0
-    session = 1
-
-    def frame(message: Message) -> bytes:
-        return encode_frame(message.ID, 1, message.encode(), seed16)
-
-    def setpoint(seq: int, wild: bool) -> Setpoint:
-        def angle(j: int) -> float:
-            lo, hi = bounds[j]
-            return rng.uniform(lo - 1.0, hi + 1.0) if wild else rng.uniform(lo, hi)
-
-        top = 5.0 if wild else 2.0
-
-        def speed() -> float:
-            return rng.uniform(-top, top)
-
-        return Setpoint(
-            seq & 0xFFFF,
-            rng.randrange(0, 2**32),
-            tuple(angle(j) for j in range(3)),
-            tuple(speed() for _ in range(3)),
-            tuple(rng.uniform(-0.3, 0.3) for _ in range(3)),
-        )
-
+    inputs = _Inputs(rng, bounds, seed16)
     began = time.perf_counter()
     for tick in range(n):
-        r = rng.random()
-        if r < 0.02:
-            session += 1
-            data = frame(Hello(PROTOCOL_VERSION, SCHEMA_FINGERPRINT, session & 0xFFFF))
-            next_seq = 0
-        elif r < 0.06:
-            code = rng.choice([CommandCode.ENABLE, CommandCode.CLEAR_FAULT, CommandCode.ENABLE])
-            data = frame(Command(code, rng.randrange(256)))
-        elif r < 0.20:
-            data = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 80)))
-        else:
-            wild = rng.random() < 0.3
-            seq = next_seq if rng.random() < 0.8 else rng.randrange(65536)
-            data = frame(setpoint(seq, wild))
-            if rng.random() < 0.5:
-                data = _mutate(data, rng)
-            elif seq == next_seq:
-                next_seq += 1
+        data = inputs.draw()
         port.write(data)
         report.bytes += len(data)
         try:
@@ -284,8 +244,7 @@ def fuzz(n: int, seed: int = 0, robot: Robot | None = None, *, native: bool = Fa
         if twin is not None and tap is not None:
             report.violations += twin.check(endpoint, report.accepted, bytes(tap.sent), f"input {tick}")
             tap.sent.clear()
-        if endpoint.expected_seq != next_seq & 0xFFFF:
-            next_seq = endpoint.expected_seq
+        inputs.resync(endpoint.expected_seq)
         report.inputs += 1
     report.seconds = time.perf_counter() - began
     report.bad_frames = link.deframer.bad_frames
@@ -294,17 +253,84 @@ def fuzz(n: int, seed: int = 0, robot: Robot | None = None, *, native: bool = Fa
     if twin is not None:
         twin.close()
     if check is not None:
-        report.native_frames, report.native_bad_messages = check.c.frames, check.bad_messages
-        d, m = link.deframer, check.model  # the model must have seen what the device's link saw
-        if (d.frames, d.bad_frames, d.dropped_bytes) != (m.frames, m.bad_frames, m.dropped_bytes):
-            report.violations.append("the model of the C deframer was fed other bytes than the device's link")
-        if check.bad_messages != link.bad_messages:
-            report.violations.append(
-                f"the C decoder refused {check.bad_messages} of this node's messages, "
-                f"the device's link {link.bad_messages}"
-            )
+        _native_totals(report, link, check)
     link.close()
     return report
+
+
+class _Inputs:
+    """The fuzzer's inputs, drawn from ``rng``: a new session's Hello (2%), a Command (4%), garbage
+    (14%), or a Setpoint (80%), wild (beyond the limits) three times in ten, usually in sequence, and
+    mutated half of the time."""
+
+    def __init__(self, rng: random.Random, bounds: list[tuple[float, ...]], seed16: int) -> None:
+        self.rng, self.bounds, self.seed16 = rng, bounds, seed16
+        self.next_seq = 0
+        self.session = 1
+
+    def frame(self, message: Message) -> bytes:
+        return encode_frame(message.ID, 1, message.encode(), self.seed16)
+
+    def setpoint(self, seq: int, wild: bool) -> Setpoint:
+        rng = self.rng
+
+        def angle(j: int) -> float:
+            lo, hi = self.bounds[j]
+            return rng.uniform(lo - 1.0, hi + 1.0) if wild else rng.uniform(lo, hi)
+
+        top = 5.0 if wild else 2.0
+
+        def speed() -> float:
+            return rng.uniform(-top, top)
+
+        return Setpoint(
+            seq & 0xFFFF,
+            rng.randrange(0, 2**32),
+            tuple(angle(j) for j in range(3)),
+            tuple(speed() for _ in range(3)),
+            tuple(rng.uniform(-0.3, 0.3) for _ in range(3)),
+        )
+
+    def draw(self) -> bytes:
+        """The next input's bytes."""
+        rng = self.rng
+        r = rng.random()
+        if r < 0.02:
+            self.session += 1
+            self.next_seq = 0
+            return self.frame(Hello(PROTOCOL_VERSION, SCHEMA_FINGERPRINT, self.session & 0xFFFF))
+        if r < 0.06:
+            code = rng.choice([CommandCode.ENABLE, CommandCode.CLEAR_FAULT, CommandCode.ENABLE])
+            return self.frame(Command(code, rng.randrange(256)))
+        if r < 0.20:
+            return bytes(rng.randrange(256) for _ in range(rng.randrange(1, 80)))
+        wild = rng.random() < 0.3
+        seq = self.next_seq if rng.random() < 0.8 else rng.randrange(65536)
+        data = self.frame(self.setpoint(seq, wild))
+        if rng.random() < 0.5:
+            return _mutate(data, rng)
+        if seq == self.next_seq:
+            self.next_seq += 1
+        return data
+
+    def resync(self, expected_seq: int) -> None:
+        """Follow the sequence number the device expects next (after a refusal or a new session)."""
+        if expected_seq != self.next_seq & 0xFFFF:
+            self.next_seq = expected_seq
+
+
+def _native_totals(report: FuzzReport, link: SerialTransport, check: NativeCheck) -> None:
+    """The C deframer's and decoder's totals into ``report``, and a violation where they are not the
+    device's link's."""
+    report.native_frames, report.native_bad_messages = check.c.frames, check.bad_messages
+    d, m = link.deframer, check.model  # the model must have seen what the device's link saw
+    if (d.frames, d.bad_frames, d.dropped_bytes) != (m.frames, m.bad_frames, m.dropped_bytes):
+        report.violations.append("the model of the C deframer was fed other bytes than the device's link")
+    if check.bad_messages != link.bad_messages:
+        report.violations.append(
+            f"the C decoder refused {check.bad_messages} of this node's messages, "
+            f"the device's link {link.bad_messages}"
+        )
 
 
 def _mutate(data: bytes, rng: random.Random) -> bytes:

@@ -42,6 +42,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
             "prints and draws what it holds."
         ),
     )
+    _add_move_arguments(parser)
+    _add_run_arguments(parser, DEFAULT_METHODS)
+    _add_cluster_arguments(parser, DEFAULT_WORKERS, DEFAULT_BATCH)
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of the report")
+    parser.set_defaults(func=run)
+    _add_report_parser(parser.add_subparsers(dest="atlas_command", metavar="report"))
+
+
+def _add_move_arguments(parser: argparse.ArgumentParser) -> None:
+    """Which moves: --moves, --goals-from or --moves-file, and where the atlas is kept."""
     moves = parser.add_mutually_exclusive_group()
     moves.add_argument(
         "--moves", type=int, default=None, metavar="N", help="sample N moves over the joint limits"
@@ -72,13 +82,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     parser.add_argument(
         "--resume", action="store_true", help="continue the atlas in --out: run only the moves not stored"
     )
+
+
+def _add_run_arguments(parser: argparse.ArgumentParser, default_methods: tuple[str, ...]) -> None:
+    """How each move is run: the options of ``armhost run`` that an atlas keeps for every move."""
     parser.add_argument(
         "--method",
         choices=list(MOTION_METHODS),
         action="append",
         default=None,
         metavar="METHOD",
-        help=f"a method to run on every move (repeatable; default: {', '.join(DEFAULT_METHODS)}); "
+        help=f"a method to run on every move (repeatable; default: {', '.join(default_methods)}); "
         "linear, the baseline of the savings, is always run",
     )
     parser.add_argument(
@@ -104,12 +118,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         default="can",
         help="link to the in-process rig (default: can)",
     )
+
+
+def _add_cluster_arguments(parser: argparse.ArgumentParser, workers: int, batch: int) -> None:
+    """Where the moves run: a local cluster of ``workers`` processes or a scheduler, in batches."""
     parser.add_argument(
         "--workers",
         type=int,
-        default=DEFAULT_WORKERS,
+        default=workers,
         metavar="N",
-        help=f"worker processes of the local cluster (default: {DEFAULT_WORKERS})",
+        help=f"worker processes of the local cluster (default: {workers})",
     )
     parser.add_argument(
         "--scheduler",
@@ -125,13 +143,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     parser.add_argument(
         "--batch",
         type=int,
-        default=DEFAULT_BATCH,
+        default=batch,
         metavar="N",
-        help=f"moves per task, and per stored file (default: {DEFAULT_BATCH})",
+        help=f"moves per task, and per stored file (default: {batch})",
     )
-    parser.add_argument("--json", action="store_true", help="print one JSON object instead of the report")
-    parser.set_defaults(func=run)
-    reports = parser.add_subparsers(dest="atlas_command", metavar="report")
+
+
+def _add_report_parser(reports: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     report = reports.add_parser(
         "report",
         help="print (and draw) what an atlas holds",
@@ -186,20 +204,11 @@ def run(args: argparse.Namespace) -> int:
     from host.atlas.moves import index_moves
     from host.atlas.report import atlas_summary, render
     from host.atlas.store import Store, read_table
-    from host.experiment import BASELINE, MAX_STREAM_RATE_HZ
+    from host.experiment import BASELINE
     from host.trajectory import check_limits
     from protocol.robot import load_robot, robot_text
 
-    if args.out is None:
-        raise CliError("atlas: --out DIR is needed (where the atlas is stored)")
-    if args.batch < 1:
-        raise CliError(f"--batch: must be at least 1, got {args.batch}")
-    if not 1 <= args.workers <= 1024:
-        raise CliError(f"--workers: must be 1..1024, got {args.workers}")
-    if args.scheduler is not None and args.dashboard:
-        raise CliError("--dashboard: serves a local cluster's dashboard; a --scheduler has its own")
-    if not 1 <= args.stream_rate <= MAX_STREAM_RATE_HZ:
-        raise CliError(f"--stream-rate: must be 1..{MAX_STREAM_RATE_HZ} Hz, got {args.stream_rate}")
+    _check_options(args)
     robot = load_robot(args.robot)
     args.acceleration_limit = acceleration_limit_of(args, robot)  # the robot file's by default
     check_limits(robot.limits.velocity_rad_s, args.acceleration_limit, what="--acceleration-limit")
@@ -278,6 +287,23 @@ def run(args: argparse.Namespace) -> int:
             + f"; armhost atlas report {args.out} --figures DIR draws it"
         )
     return 0
+
+
+def _check_options(args: argparse.Namespace) -> None:
+    """The options that need no robot, checked before anything is loaded; :class:`CliError` naming
+    the option."""
+    from host.experiment import MAX_STREAM_RATE_HZ
+
+    if args.out is None:
+        raise CliError("atlas: --out DIR is needed (where the atlas is stored)")
+    if args.batch < 1:
+        raise CliError(f"--batch: must be at least 1, got {args.batch}")
+    if not 1 <= args.workers <= 1024:
+        raise CliError(f"--workers: must be 1..1024, got {args.workers}")
+    if args.scheduler is not None and args.dashboard:
+        raise CliError("--dashboard: serves a local cluster's dashboard; a --scheduler has its own")
+    if not 1 <= args.stream_rate <= MAX_STREAM_RATE_HZ:
+        raise CliError(f"--stream-rate: must be 1..{MAX_STREAM_RATE_HZ} Hz, got {args.stream_rate}")
 
 
 def report_command(args: argparse.Namespace) -> int:

@@ -57,32 +57,10 @@ def search(
     when it is discovered (the paper's rule). Raises ``ValueError`` for costs that are not a
     C-contiguous 2-D float64 array or not all finite and non-negative, or a bad ``mode``;
     ``IndexError`` for a start or goal off the array."""
-    if (
-        not isinstance(costs, np.ndarray)
-        or costs.ndim != 2
-        or costs.dtype != np.float64
-        or not costs.flags.c_contiguous
-    ):
-        raise ValueError("costs must be a C-contiguous 2-D float64 array")
-    rows, cols = costs.shape
-    if rows < 1 or cols < 1:
-        raise ValueError("costs must not be empty")
-    sr, sc, gr, gc = (operator.index(k) for k in (start_row, start_col, goal_row, goal_col))
-    if not (0 <= sr < rows and 0 <= sc < cols and 0 <= gr < rows and 0 <= gc < cols):
-        raise IndexError("start or goal lies outside the cost array")
-    if mode not in (0, 1):
-        raise ValueError("mode must be 0 (exact) or 1 (paper)")
-    valid = np.isfinite(costs) & (costs >= 0.0)
-    if not valid.all():
-        bad = int(np.argmin(valid.ravel()))  # the first bad node in row-major order, as in C
-        raise ValueError(f"costs must be finite and non-negative; node ({bad // cols}, {bad % cols}) is not")
+    rows, cols, sr, sc, gr, gc = _checked(costs, start_row, start_col, goal_row, goal_col, mode)
     w = costs.data.cast("B").cast("d")  # flat, Python floats on indexing, no copy of the map
     start, goal = sr * cols + sc, gr * cols + gc
-    if heuristic and mode == 0:
-        hrow = _axis_bounds(costs.min(axis=1).tolist(), gr, w[goal])
-        hcol = _axis_bounds(costs.min(axis=0).tolist(), gc, w[goal])
-    else:
-        hrow, hcol = [0.0] * rows, [0.0] * cols
+    hrow, hcol = _bounds(costs, gr, gc, w[goal]) if heuristic and mode == 0 else ([0.0] * rows, [0.0] * cols)
     stop_on_discovery = mode == 1
     last_row, last_col = rows - 1, cols - 1
     interior = [(dr * cols + dc, dr, dc) for dr, dc in _MOVES]  # flat offset, row and column steps
@@ -92,11 +70,9 @@ def search(
     closed: set[int] = set()
     expanded = 0
     found = stop_on_discovery and start == goal
-    keys: list[float] = []  # the binary heap as two parallel arrays, sifted exactly as in C
-    nodes: list[int] = []
-    if not found:
-        keys.append(w[start] + (0.0 if start == goal else max(hrow[sr], hcol[sc])))
-        nodes.append(start)
+    # the binary heap as two parallel arrays, sifted exactly as in C
+    keys = [] if found else [w[start] + (0.0 if start == goal else max(hrow[sr], hcol[sc]))]
+    nodes = [] if found else [start]
     while keys and not found:
         # pop: the root out, the last entry sifted down from the root (ties go to the left child)
         u = nodes[0]
@@ -164,10 +140,48 @@ def search(
                 i = up
             keys[i] = key
             nodes[i] = v
-    if not found:
-        return None
+    return None if not found else (g[goal], expanded, _path_bytes(parent, start, goal))
+
+
+def _bounds(costs: np.ndarray, gr: int, gc: int, goal_cost: float) -> tuple[list[float], list[float]]:
+    """The heuristic's lower bounds per row and per column (:func:`_axis_bounds`)."""
+    return (
+        _axis_bounds(costs.min(axis=1).tolist(), gr, goal_cost),
+        _axis_bounds(costs.min(axis=0).tolist(), gc, goal_cost),
+    )
+
+
+def _path_bytes(parent: dict[int, int], start: int, goal: int) -> bytes:
+    """The path from ``start`` to ``goal`` by ``parent``, as the bytes of an int64 array."""
     path = [goal]
     while path[-1] != start:
         path.append(parent[path[-1]])
     path.reverse()
-    return g[goal], expanded, np.array(path, dtype=np.int64).tobytes()
+    return np.array(path, dtype=np.int64).tobytes()
+
+
+def _checked(
+    costs: np.ndarray, start_row: int, start_col: int, goal_row: int, goal_col: int, mode: int
+) -> tuple[int, int, int, int, int, int]:
+    """(rows, columns, start and goal row and column) once the arguments are what the C checks they
+    are, raising as it does."""
+    if (
+        not isinstance(costs, np.ndarray)
+        or costs.ndim != 2
+        or costs.dtype != np.float64
+        or not costs.flags.c_contiguous
+    ):
+        raise ValueError("costs must be a C-contiguous 2-D float64 array")
+    rows, cols = costs.shape
+    if rows < 1 or cols < 1:
+        raise ValueError("costs must not be empty")
+    sr, sc, gr, gc = (operator.index(k) for k in (start_row, start_col, goal_row, goal_col))
+    if not (0 <= sr < rows and 0 <= sc < cols and 0 <= gr < rows and 0 <= gc < cols):
+        raise IndexError("start or goal lies outside the cost array")
+    if mode not in (0, 1):
+        raise ValueError("mode must be 0 (exact) or 1 (paper)")
+    valid = np.isfinite(costs) & (costs >= 0.0)
+    if not valid.all():
+        bad = int(np.argmin(valid.ravel()))  # the first bad node in row-major order, as in C
+        raise ValueError(f"costs must be finite and non-negative; node ({bad // cols}, {bad % cols}) is not")
+    return rows, cols, sr, sc, gr, gc
