@@ -36,8 +36,7 @@ def main() -> None:
     for start, goal, name, deadlines in CURVES:
         for deadline in deadlines:
             experiment = Experiment(plan_comparison(
-                robot, grid, grid.index_of(start, "start"), grid.index_of(goal, "goal"), [OPTIMAL, LINEAR],
-                acceleration_limit=20.0, deadline_s=deadline,
+                robot, grid, grid.index_of(start), grid.index_of(goal), [OPTIMAL, LINEAR], deadline_s=deadline
             ))  # fmt: skip
             comparison = experiment.run(VirtualController(robot))
             by = {s.method: s for s in comparison.summaries}

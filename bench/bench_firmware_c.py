@@ -147,7 +147,6 @@ def record_move() -> tuple[FirmwareConstants, list[Call], int]:
             pose_index(robot, grid, ("0", "0"), "--start"),
             pose_index(robot, grid, ("90", "0"), "--goal"),
             ["optimal", "linear"],
-            acceleration_limit=20.0,
         )
     )
     log: list[Call] = []

@@ -74,7 +74,7 @@ MOVES: list[tuple[tuple[float, float], tuple[float, float], str, float]] = [
     ((45, 90), (45, -90), "elbow flip", 1.5),
     ((175, 0), (5, 0), "near the limits, shoulder sweep", 1.5),
 ]
-ACCELERATION_LIMIT = 20.0
+ACCELERATION_LIMIT = load_robot().limits.acceleration_rad_s2  # the robot file's default
 STREAM_RATE = 100
 INTERVAL_S = 0.015  # the collocation's grid, about
 

@@ -29,10 +29,9 @@ def main() -> int:
     failures, runs, worst = [], 0, 0.0
     for start, goal in itertools.permutations(poses, 2):
         try:
-            experiment = Experiment(plan_comparison(
-                robot, grid, grid.index_of(start, "start"), grid.index_of(goal, "goal"), list(METHODS),
-                acceleration_limit=20.0,
-            ))  # fmt: skip
+            experiment = Experiment(
+                plan_comparison(robot, grid, grid.index_of(start), grid.index_of(goal), list(METHODS))
+            )
             with VirtualController(robot) as controller:
                 comparison = experiment.run(controller)
         except Exception as exc:  # a failure of this move is what is being counted

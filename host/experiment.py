@@ -109,16 +109,18 @@ def plan_motion(
     goal: Index,
     method: str,
     *,
-    acceleration_limit: float,
+    acceleration_limit: float | None = None,
     deadline_s: float | None = None,
 ) -> Motion:
     """The motion of ``method`` from ``start`` to ``goal`` (grid indices). ``optimal``: the motion
     the energy model says spends least supply energy arriving by ``deadline_s``
     (:func:`host.optimal.optimal_motion`); a grid method: its planner's path timed by
-    :func:`~host.trajectory.from_path` under the robot's velocity limit and ``acceleration_limit``.
-    Either is checked against what the actuators can do. Raises ``ValueError`` for an unknown method,
-    the planners' errors, :class:`~host.errors.TrajectoryError` and its
-    :class:`~host.errors.MotionInfeasibleError` (naming the figure that limits the motion)."""
+    :func:`~host.trajectory.from_path` under the robot's velocity limit and ``acceleration_limit``
+    (default: the robot's). Either is checked against what the actuators can do. Raises
+    ``ValueError`` for an unknown method, the planners' errors, :class:`~host.errors.TrajectoryError`
+    and its :class:`~host.errors.MotionInfeasibleError` (naming the figure that limits the motion)."""
+    if acceleration_limit is None:
+        acceleration_limit = robot.limits.acceleration_rad_s2
     if method == OPTIMAL:
         found = optimal_motion(
             robot, grid, costs, start, goal, acceleration_limit=acceleration_limit, deadline_s=deadline_s

@@ -318,7 +318,7 @@ def optimal_motion(
     start: tuple[int, int],
     goal: tuple[int, int],
     *,
-    acceleration_limit: float,
+    acceleration_limit: float | None = None,
     deadline_s: float | None = None,
     refine: bool = True,
     clock: Callable[[], float] = time.perf_counter,
@@ -327,13 +327,15 @@ def optimal_motion(
     ``costs``) that the model predicts to spend the least supply energy over the window
     :func:`host.window.window_for` of the deadline, arriving by ``deadline_s`` (default: the straight
     line's duration as :func:`host.trajectory.from_path` times it), rest to rest, under the
-    robot's velocity limit, ``acceleration_limit`` and the actuators' limits.
+    robot's velocity limit, ``acceleration_limit`` (default: the robot's) and the actuators' limits.
 
     Raises :class:`TrajectoryError` for bad limits or a deadline no candidate can meet (the message
     says what the straight line needs), :class:`~host.errors.MotionInfeasibleError` if the arm
     cannot follow any candidate, and what :func:`host.planning.plan` raises for bad points.
     """
     began = clock()
+    if acceleration_limit is None:
+        acceleration_limit = robot.limits.acceleration_rad_s2
     timings: dict[str, float] = {}
     traces = _candidates(robot, grid, costs, start, goal, acceleration_limit)
     timings["plan"] = (clock() - began) * 1e3

@@ -192,12 +192,7 @@ def stream(
     trajectory for the rest of it. Raises ``ValueError`` for a window shorter than the trajectory,
     :class:`StreamError` if the device faults or falls silent, or the link fails.
     """
-    if window_s is None:
-        window_s = trajectory.duration_s + HOLD_S
-    elif not window_s >= trajectory.duration_s:
-        raise ValueError(
-            f"window {window_s:g} s is shorter than the trajectory ({trajectory.duration_s:g} s)"
-        )
+    window_s = _window_of(trajectory, window_s)
     info = client.info
     if info is None:
         raise StreamError("not connected")
@@ -222,29 +217,11 @@ def stream(
 
     unsubscribe = client.subscribe(collect)
     try:
-        # The energy window starts and ends on analyzer updates, so that it spans whole readings
-        # and has the same length for paths of the same duration, whatever phase the host comes in
-        # at (a window stretched to the bracketing readings varied by up to two update intervals).
         client.wait_until(lambda: device_tick[0] >= 0 and len(readings) >= 2, timeout=2.0)
-        period = readings[-1].tick - readings[-2].tick
-        if period <= 0:
-            raise StreamError(
-                f"{method}: analyzer readings out of order (ticks {readings[-2].tick}, {readings[-1].tick})"
-            )
-        earliest = device_tick[0] + round(lead_s * rate)
-        start = readings[-1].tick + _whole(earliest - readings[-1].tick, period)
-        samples = trajectory.sample(every)
-        zero = (0.0, 0.0, 0.0)
+        start, period = _window_start(readings, device_tick[0] + round(lead_s * rate), method)
         first = client.submitted
         applied_before = client.applied
-        for k in range(len(samples.t)):
-            q, qd = samples.q[k], samples.qd[k]
-            client.submit(
-                start + round(samples.t[k] * rate),
-                (0.0, float(q[0]), float(q[1])),
-                (0.0, float(qd[0]), float(qd[1])),
-                zero,
-            )
+        _submit(client, trajectory, every, start, rate)
         end = start + round(trajectory.duration_s * rate)
         window_end = start + _whole(max(round(window_s * rate), end - start), period)
         total = max(1, window_end - start)
@@ -267,7 +244,6 @@ def stream(
         raise StreamError(f"{method}: streaming failed: {exc}") from exc
     finally:
         unsubscribe()
-    tq = np.array([m.tick for m in telemetry], dtype=np.int64)
     return PathSamples(
         method=method,
         rate_hz=rate,
@@ -277,7 +253,7 @@ def stream(
         resistance_ohm=resistance_ohm,
         planned_t=trajectory.t.copy(),
         planned_q=np.column_stack([np.zeros(len(trajectory.t)), trajectory.q]),
-        telemetry_tick=tq,
+        telemetry_tick=np.array([m.tick for m in telemetry], dtype=np.int64),
         position=np.array([m.position for m in telemetry], dtype=np.float64).reshape(-1, 3),
         velocity=np.array([m.velocity for m in telemetry], dtype=np.float64).reshape(-1, 3),
         current=np.array([m.current for m in telemetry], dtype=np.float64).reshape(-1, 3),
@@ -292,6 +268,47 @@ def stream(
         retransmissions=client.retransmissions,
         tracking_bound_rad=bound,
     )
+
+
+def _window_of(trajectory: Trajectory, window_s: float | None) -> float:
+    """``window_s``, by default the trajectory plus :data:`HOLD_S`; ``ValueError`` if it is shorter
+    than the trajectory."""
+    if window_s is None:
+        return trajectory.duration_s + HOLD_S
+    if not window_s >= trajectory.duration_s:
+        raise ValueError(
+            f"window {window_s:g} s is shorter than the trajectory ({trajectory.duration_s:g} s)"
+        )
+    return window_s
+
+
+def _window_start(readings: list[AnalyzerReading], earliest: int, method: str) -> tuple[int, int]:
+    """The tick the path and its energy window start at, the first analyzer update from ``earliest``
+    on, and the analyzer's update period in ticks. The window starts and ends on analyzer updates,
+    so that it spans whole readings and has the same length for paths of the same duration, whatever
+    phase the host comes in at (a window stretched to the bracketing readings varied by up to two
+    update intervals). Raises :class:`StreamError` for readings out of order."""
+    period = readings[-1].tick - readings[-2].tick
+    if period <= 0:
+        raise StreamError(
+            f"{method}: analyzer readings out of order (ticks {readings[-2].tick}, {readings[-1].tick})"
+        )
+    return readings[-1].tick + _whole(earliest - readings[-1].tick, period), period
+
+
+def _submit(client: HostClient, trajectory: Trajectory, every: int, start: int, rate: float) -> None:
+    """Submit one setpoint per ``every`` samples of ``trajectory`` (θ0 held at 0), its first at
+    device tick ``start``, at ``rate`` ticks per second."""
+    samples = trajectory.sample(every)
+    zero = (0.0, 0.0, 0.0)
+    for k in range(len(samples.t)):
+        q, qd = samples.q[k], samples.qd[k]
+        client.submit(
+            start + round(samples.t[k] * rate),
+            (0.0, float(q[0]), float(q[1])),
+            (0.0, float(qd[0]), float(qd[1])),
+            zero,
+        )
 
 
 def _check_before_streaming(
