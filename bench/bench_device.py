@@ -15,10 +15,12 @@ and the best run of each is reported. "Device side" is everything the controller
 
 The plant (arm, motors, analyzer, the current sensor) and the host are outside it. Both sides make
 the same link operations (the bench checks; they put the same bytes on the wire, frame for frame:
-tests/test_firmware_c_device.py), so the link's own time — python-can's
-``VirtualBus`` ``send`` and ``recv``, or the socket pair's look, read and write — is the same on both: it is
-measured by replaying the recorded operations on a fresh link of the same kind (unwrapped, in
-chunks, best of ``--repeats``) and given apart; "device side" is what remains. Then the atlas's
+tests/test_firmware_c_device.py) — python-can's ``VirtualBus`` ``send`` and ``recv`` and its
+``Message``, or the socket pair's look, read and write — so the link's own time is given apart: each
+run is made twice, once with only the device side timed, once with each link operation timed where
+it ran (the timer's own cost, measured on a no-op, taken off) and recorded, and replayed call by call
+on a second link of the same kind as a cross-check. "Device side" is the first run's time less the
+second's link time. Then the atlas's
 seconds per move: the first ``--atlas-moves`` moves of ``armhost atlas --seed 1`` (the default
 methods and deadline, on CAN) through :func:`host.atlas.engine.move_rows` with each firmware, in one
 process, and the rows compared.
@@ -30,6 +32,7 @@ import argparse
 import contextlib
 import io
 import json
+import math
 import platform
 import sys
 import time
@@ -43,6 +46,25 @@ from firmware_sim.firmware import native_protocol
 from protocol.transport.socketpair import SocketPort, socket_pair
 
 MOVE = ["run", "--start", "0,0", "--goal", "90,0", "--compare", "linear", "--json"]
+TIMER_COST = 0.0  # what timing one operation adds to it (timer_cost(), set by main)
+
+
+def timer_cost() -> float:
+    """Seconds a no-op reads as through the operation timer of :meth:`Clock.logged` (best of 5)."""
+    clock = Clock()
+    clock.depth = 1
+
+    def noop() -> None:
+        pass
+
+    timed = clock.logged("none", noop)
+    best = math.inf
+    for _ in range(5):
+        clock.in_situ, clock.operations = 0.0, 0
+        for _ in range(100_000):
+            timed()
+        best = min(best, clock.in_situ / clock.operations)
+    return best
 
 
 class Clock:
@@ -53,6 +75,8 @@ class Clock:
         self.device = 0.0
         self.plant = 0.0
         self.io = 0.0  # the link operations of the device calls, replayed on the shadow link
+        self.in_situ = 0.0  # the same operations timed where they ran (a timer's own cost included)
+        self.operations = 0
         self.depth = 0
         self.ticks = 0
         self.log = log
@@ -94,9 +118,12 @@ class Clock:
             if self.depth != 1:
                 return fn(*args, **kwargs)
             self.depth += 1
+            t0 = time.perf_counter()
             try:
                 result = fn(*args, **kwargs)
             finally:
+                self.in_situ += time.perf_counter() - t0
+                self.operations += 1
                 self.depth -= 1
             if self.log is not None:
                 self.log.append((kind, _operand(kind, args, result)))
@@ -261,6 +288,7 @@ def one_run(firmware: str, transport: str, log: list[tuple[str, Any]] | None = N
         "ticks": clock.ticks,
         "device_s": clock.device - clock.plant,
         "io_s": clock.io,
+        "in_situ_s": clock.in_situ - clock.operations * TIMER_COST,
         "wall_s": wall,
         "energies": [(p["method"], p["energy_j"], p["copper_loss_j"], p["setpoints"]) for p in doc["paths"]],
     }
@@ -271,16 +299,18 @@ def device_side(repeats: int) -> dict[str, Any]:
     for transport in ("can", "serial"):
         best: dict[str, dict[str, Any]] = {}
         io_s: dict[str, float] = {}
+        replayed_s: dict[str, float] = {}
         logs: dict[str, list[tuple[str, Any]]] = {}
         for _ in range(repeats):
             for firmware in ("python", "c"):
                 run = one_run(firmware, transport)  # the device side timed, nothing else wrapped
                 if firmware not in best or run["device_s"] < best[firmware]["device_s"]:
                     best[firmware] = run
-                log: list[tuple[str, Any]] = []  # the same run again: its link operations, replayed
-                replayed = one_run(firmware, transport, log)["io_s"]
-                if firmware not in io_s or replayed < io_s[firmware]:
-                    io_s[firmware], logs[firmware] = replayed, log
+                log: list[tuple[str, Any]] = []  # the same run again: its link operations, timed
+                again = one_run(firmware, transport, log)
+                if firmware not in io_s or again["in_situ_s"] < io_s[firmware]:
+                    io_s[firmware], logs[firmware] = again["in_situ_s"], log
+                replayed_s[firmware] = min(replayed_s.get(firmware, math.inf), again["io_s"])
         # the same operations (the host's session number differs by run; the model sends a tick's
         # analyzer reading before its look at the link, the C device after it)
         if sorted(_shape(logs["python"]), key=repr) != sorted(_shape(logs["c"]), key=repr):
@@ -300,6 +330,9 @@ def device_side(repeats: int) -> dict[str, Any]:
             "ratio": py["device_s"] / c["device_s"],
             "python_io_us_per_tick": io_s["python"] / ticks * 1e6,
             "c_io_us_per_tick": io_s["c"] / ticks * 1e6,
+            "python_replayed_us_per_tick": replayed_s["python"] / ticks * 1e6,
+            "c_replayed_us_per_tick": replayed_s["c"] / ticks * 1e6,
+            "timer_cost_us": TIMER_COST * 1e6,
             "python_own_us_per_tick": own["python"] / ticks * 1e6,
             "c_own_us_per_tick": own["c"] / ticks * 1e6,
             "ratio_without_io": own["python"] / own["c"],
@@ -375,7 +408,9 @@ def differential(ticks: int, seed: int) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--repeats", type=int, default=3, help="runs of each firmware on each link (best; 0: skip)")
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="runs of each firmware on each link (best; 0: skip)"
+    )
     parser.add_argument("--atlas-moves", type=int, default=8, help="atlas moves per firmware (0: skip)")
     parser.add_argument(
         "--differential", type=int, default=0, metavar="TICKS",
@@ -398,6 +433,8 @@ def main(argv: list[str] | None = None) -> int:
             for line in d["first"]:
                 print("mismatch:", line)
         return 1 if d["mismatches"] else 0
+    global TIMER_COST
+    TIMER_COST = timer_cost()
     result["device"] = device_side(args.repeats) if args.repeats else {}
     if args.atlas_moves:
         result["atlas"] = atlas(args.atlas_moves)
@@ -409,7 +446,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{transport:6}: {r['ticks']} ticks; device side (firmware, endpoint, encoding) "
             f"{r['python_own_us_per_tick']:.2f} µs/tick (Python) vs {r['c_own_us_per_tick']:.2f} µs/tick "
             f"(C): {r['ratio_without_io']:.1f}×; with the link's {r['link_operations']} operations "
-            f"({r['python_io_us_per_tick']:.2f} / {r['c_io_us_per_tick']:.2f} µs/tick, replayed) "
+            f"({r['python_io_us_per_tick']:.2f} / {r['c_io_us_per_tick']:.2f} µs/tick where they ran; "
+            f"{r['python_replayed_us_per_tick']:.2f} / {r['c_replayed_us_per_tick']:.2f} replayed) "
             f"{r['python_us_per_tick']:.2f} vs "
             f"{r['c_us_per_tick']:.2f} µs/tick: {r['ratio']:.1f}×; the whole run {r['python_wall_s']:.2f} s "
             f"vs {r['c_wall_s']:.2f} s"
