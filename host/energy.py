@@ -4,7 +4,7 @@ For samples of the arm joints θ1, θ2 (positions, velocities, accelerations; th
 so its motor carries no current) this module computes, vectorised over the samples:
 
 - the joint torques: the arm's inverse dynamics (M(q) q̈ + C(q, q̇) + G(q), the Lagrangian
-  equations derived in ``firmware_sim/plant.py``, here written again for arrays), plus the rotor
+  equations of :mod:`protocol.arm`, which the simulator's plant integrates, here over arrays), plus the rotor
   inertia reflected through the gearbox (J·N² on each joint) and the joint friction, viscous plus
   Coulomb smoothed as ``tanh(ω / 0.01 rad/s)``;
 - the motor currents by the gearbox law: the gearbox passes ``N·η·kt·i`` to the joint when the
@@ -33,6 +33,7 @@ import numpy as np
 from host.errors import MotionInfeasibleError
 from host.trajectory import Trajectory
 from host.window import window_for
+from protocol.arm import ArmParameters, coriolis_scale, planar_gravity, planar_mass
 from protocol.robot import Actuator, Robot
 
 __all__ = [
@@ -58,16 +59,15 @@ JOINTS = ("θ1", "θ2")
 
 
 def _arm(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, ...]:
-    """(M11, M12, M22 with the rotor inertia, h = m2·l1·l2·sin θ2, G1, G2) at each sample of ``q``."""
-    m1, m2, l1, l2, g = robot.m1, robot.m2, robot.l1, robot.l2, robot.g
+    """(M11, M12, M22 with the rotor inertia, h = m2·l1·l2·sin θ2, G1, G2) at each sample of ``q``:
+    the arm's terms of :mod:`protocol.arm`, which the simulator's plant evaluates too."""
+    p = ArmParameters.of(robot, arm_only=True)
     c1, c12 = np.cos(q[:, 0]), np.cos(q[:, 0] + q[:, 1])
     c2, s2 = np.cos(q[:, 1]), np.sin(q[:, 1])
     jr = robot.actuator.reflected_inertia
-    m11 = m1 * l1 * l1 + m2 * (l1 * l1 + l2 * l2 + 2.0 * l1 * l2 * c2) + jr
-    m12 = m2 * (l2 * l2 + l1 * l2 * c2)
-    m22 = np.full_like(m11, m2 * l2 * l2 + jr)
-    elbow = m2 * g * l2 * c12
-    return m11, m12, m22, m2 * l1 * l2 * s2, (m1 + m2) * g * l1 * c1 + elbow, elbow
+    m11, m12, m22 = planar_mass(p, c2)
+    g1, g2 = planar_gravity(p, c1, c12)
+    return m11 + jr, m12, np.full_like(m11, m22 + jr), coriolis_scale(p, s2), g1, g2
 
 
 def _inertial(arm: tuple[np.ndarray, ...], v: np.ndarray, acc: np.ndarray) -> np.ndarray:

@@ -39,10 +39,19 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from protocol.robot import Actuator, Robot
 
-__all__ = ["ArmDynamics", "ArmParameters", "Drive", "State"]
+__all__ = [
+    "ArmDynamics",
+    "ArmParameters",
+    "Drive",
+    "State",
+    "coriolis_scale",
+    "planar_gravity",
+    "planar_mass",
+]
 
 State = tuple[float, float, float, float, float, float]  # θ0, θ1, θ2, θ̇0, θ̇1, θ̇2
 Drive = Callable[[tuple[float, ...]], tuple[float, float, float]]  # joint velocities → torques
@@ -84,6 +93,29 @@ class ArmParameters:
         )
 
 
+# The shoulder and elbow's terms, written once for a float or for an array of samples (numpy's, as the
+# host's energy model passes them): the plant's ArmDynamics evaluates them at one state, the host's
+# model vectorised over a trajectory (θ0 at rest), with the same arithmetic in the same order.
+
+
+def planar_mass(p: ArmParameters, c2: Any) -> tuple[Any, Any, Any]:
+    """(M11, M12, M22) of the arm alone (no rotor inertia), from cos θ2, kg·m²."""
+    m11 = p.m1 * p.l1 * p.l1 + p.m2 * (p.l1 * p.l1 + p.l2 * p.l2 + 2.0 * p.l1 * p.l2 * c2)
+    m12 = p.m2 * (p.l2 * p.l2 + p.l1 * p.l2 * c2)
+    return m11, m12, p.m2 * p.l2 * p.l2
+
+
+def planar_gravity(p: ArmParameters, c1: Any, c12: Any) -> tuple[Any, Any]:
+    """(G1, G2), the holding torques of the paper's eq. 7, from cos θ1 and cos(θ1 + θ2), N·m."""
+    elbow = p.m2 * p.g * p.l2 * c12
+    return (p.m1 + p.m2) * p.g * p.l1 * c1 + elbow, elbow
+
+
+def coriolis_scale(p: ArmParameters, s2: Any) -> Any:
+    """h = m2·l1·l2·sin θ2, from sin θ2: with θ̇0 = 0, C1 = −h (2 θ̇1 θ̇2 + θ̇2²) and C2 = h θ̇1²."""
+    return p.m2 * p.l1 * p.l2 * s2
+
+
 class ArmDynamics:
     """The arm's equation of motion: mass matrix, Coriolis and gravity torques, friction, inverse and
     forward dynamics, energy."""
@@ -97,9 +129,8 @@ class ArmDynamics:
         c1, c2, c12 = math.cos(q[1]), math.cos(q[2]), math.cos(q[1] + q[2])
         rho = p.l1 * c1 + p.l2 * c12
         m00 = p.m1 * p.l1 * p.l1 * c1 * c1 + p.m2 * rho * rho
-        m12 = p.m2 * (p.l2 * p.l2 + p.l1 * p.l2 * c2)
-        m11 = p.m1 * p.l1 * p.l1 + p.m2 * (p.l1 * p.l1 + p.l2 * p.l2 + 2.0 * p.l1 * p.l2 * c2)
-        return m00, m11, m12, p.m2 * p.l2 * p.l2
+        m11, m12, m22 = planar_mass(p, c2)
+        return m00, m11, m12, m22
 
     def coriolis(
         self, q: tuple[float, ...] | list[float], qd: tuple[float, ...] | list[float]
@@ -123,9 +154,8 @@ class ArmDynamics:
 
     def gravity(self, q: tuple[float, ...] | list[float]) -> tuple[float, float, float]:
         """G(q): the holding torques (eq. 7 for θ1, θ2), N·m."""
-        p = self.p
-        elbow = p.m2 * p.g * p.l2 * math.cos(q[1] + q[2])
-        return 0.0, (p.m1 + p.m2) * p.g * p.l1 * math.cos(q[1]) + elbow, elbow
+        g1, g2 = planar_gravity(self.p, math.cos(q[1]), math.cos(q[1] + q[2]))
+        return 0.0, g1, g2
 
     def friction(self, qd: tuple[float, ...] | list[float]) -> tuple[float, float, float]:
         p = self.p
