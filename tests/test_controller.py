@@ -5,6 +5,7 @@ against a sympy derivation, and the gearbox's direction rule written here)."""
 from __future__ import annotations
 
 import ast
+import dataclasses
 import math
 from collections import deque
 from fractions import Fraction
@@ -119,8 +120,8 @@ def float_ctc(
     robot: Robot, k: FirmwareConstants, q: list[float], qd: list[float], ref: dict[str, list[float]]
 ) -> list[float]:
     """The same law in float64: M(q)(q̈d + Kd ė + Kp e) + C(q, q̇) + G(q) + τ_ff."""
-    jr = robot.actuator.reflected_inertia
-    plant = ArmPlant(ArmParameters(robot.m1, robot.m2, robot.l1, robot.l2, robot.g, (jr, jr, jr)))
+    jr = robot.actuator.reflected_inertia  # the controller's model: the rotor inertia, no friction
+    plant = ArmPlant(dataclasses.replace(ArmParameters.of(robot, arm_only=True), rotor_inertia=(jr, jr, jr)))
     kp, kd = k.kp_q16 / 2**16, k.kd_q16 / 2**16
     qdd = [ref["a"][j] + kd * (ref["v"][j] - qd[j]) + kp * (ref["p"][j] - q[j]) for j in range(3)]
     tau = plant.inverse_dynamics(q, qd, qdd)

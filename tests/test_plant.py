@@ -73,7 +73,7 @@ def test_dynamics_match_an_independent_lagrangian(q: tuple[float, ...], qd: tupl
 
 @given(angles, angles)
 def test_holding_torques_are_eq_7(robot: Robot, t1: float, t2: float) -> None:
-    plant = ArmPlant(ArmParameters(robot.m1, robot.m2, robot.l1, robot.l2, robot.g))
+    plant = ArmPlant(ArmParameters.of(robot, arm_only=True))
     _, g1, g2 = plant.gravity((0.0, t1, t2))
     e1, e2 = holding_torques(robot, np.float64(t1), np.float64(t2))
     assert abs(g1 - float(e1)) < 1e-15 and abs(g2 - float(e2)) < 1e-15
