@@ -151,14 +151,13 @@ class MotionEnergy:
 
     method: str
     measured: Energy
-    predicted: Energy | None
+    predicted: Energy
     late: bool
 
     @property
-    def prediction_error_pct(self) -> float | None:
+    def prediction_error_pct(self) -> float:
         """How far the predicted supply energy is from the measured, percent of the measured."""
-        predicted = None if self.predicted is None else self.predicted.supply_j
-        return prediction_error_pct(self.measured.supply_j, predicted)
+        return 100.0 * (self.predicted.supply_j / self.measured.supply_j - 1.0)
 
 
 @dataclass
@@ -194,15 +193,14 @@ class Comparison:
     @property
     def energies(self) -> list[MotionEnergy]:
         """Per motion finished, in the order run: its measured and predicted energies."""
-        predicted: list[WindowEnergy | None] = list(self.predicted) or [None] * len(self.summaries)
         return [
             MotionEnergy(
                 s.method,
                 Energy(s.energy_j, s.copper_loss_j),
-                None if p is None else Energy(p.supply_j, p.copper_j),
+                Energy(p.supply_j, p.copper_j),
                 s.method in self.late,
             )
-            for s, p in zip(self.summaries, predicted, strict=True)
+            for s, p in zip(self.summaries, self.predicted, strict=True)
         ]
 
     @property

@@ -37,8 +37,9 @@ def test_running_a_plan_gives_measured_and_predicted_energies_under_one_set_of_n
         assert energy.method == summary.method and not energy.late
         assert energy.measured.supply_j == summary.energy_j
         assert energy.measured.copper_j == summary.copper_loss_j
-        assert energy.predicted is not None and energy.predicted.supply_j == predicted.supply_j
-        assert abs(energy.prediction_error_pct or 0.0) < 3.0
+        assert energy.predicted.supply_j == predicted.supply_j
+        assert energy.predicted.copper_j == predicted.copper_j
+        assert abs(energy.prediction_error_pct) < 3.0
 
 
 def test_the_package_re_exports_the_door() -> None:
