@@ -133,8 +133,8 @@ class RigConfig:
     natural_frequency_hz: float = 8.0
     damping: float = 1.0
     initial_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    device: DeviceConfig = field(default_factory=DeviceConfig)
-    analyzer: AnalyzerConfig = field(default_factory=AnalyzerConfig)
+    device: DeviceConfig = field(default_factory=DeviceConfig)  # its control_rate_hz: the rig sets rate_hz
+    analyzer: AnalyzerConfig = field(default_factory=AnalyzerConfig)  # its sample rate: the plant steps'
     firmware: FirmwareName = DEFAULT_FIRMWARE  # "c" (where built) or "python": the same integers
 
 
@@ -169,22 +169,14 @@ class Rig:
             cfg = self.config = dataclasses.replace(
                 cfg, analyzer=dataclasses.replace(cfg.analyzer, sample_rate_hz=plant_rate)
             )
+        if cfg.device.control_rate_hz != cfg.rate_hz:  # the device reports the rate it ticks at
+            cfg = self.config = dataclasses.replace(
+                cfg, device=dataclasses.replace(cfg.device, control_rate_hz=cfg.rate_hz)
+            )
         self.k: FirmwareConstants = build_constants(
             robot, a, rate_hz=cfg.rate_hz, natural_frequency_hz=cfg.natural_frequency_hz, damping=cfg.damping
         )
-        jr = a.reflected_inertia
-        self.plant = ArmPlant(
-            ArmParameters(
-                robot.m1,
-                robot.m2,
-                robot.l1,
-                robot.l2,
-                robot.g,
-                (jr, jr, jr),
-                (a.viscous_nm_s_per_rad,) * 3,
-                (a.coulomb_nm,) * 3,
-            )
-        )
+        self.plant = ArmPlant(ArmParameters.of(robot, a))
         self.motors = Motors(a, self.plant.p.coulomb_speed)
         self.hardware = Hardware(self.plant, self.motors)
         self.encoders = Encoders(a)

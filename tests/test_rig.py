@@ -570,3 +570,20 @@ def test_the_tracking_bound_protocol_md_states_holds_for_a_trapezoid(robot: Robo
         assert bench.host.applied == len(ticks)
     finally:
         bench.close()
+
+
+@pytest.mark.parametrize("firmware", ["python", "c"])
+def test_the_reported_control_rate_is_the_rate_the_rig_ticks_at(robot: Robot, firmware: str) -> None:
+    """RigConfig(rate_hz=500) ticked at 500 Hz and told the host 1000 Hz (DeviceConfig's own default),
+    from which the host computes its stream's lag: the device now reports the rig's rate."""
+    from firmware_sim.firmware.native import BUILT
+
+    if firmware == "c" and not BUILT:
+        pytest.skip("the C firmware is not built")
+    bench = Bench(robot, RigConfig(rate_hz=500, firmware=firmware))  # type: ignore[arg-type]
+    try:
+        info = bench.host.connect()
+        assert info.control_rate_hz == 500 == bench.rig.config.device.control_rate_hz
+        assert bench.rig.k.rate_hz == 500
+    finally:
+        bench.close()
