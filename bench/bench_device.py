@@ -20,7 +20,8 @@ tests/test_firmware_c_device.py) — python-can's ``VirtualBus`` ``send`` and ``
 run is made twice, once with only the device side timed, once with each link operation timed where
 it ran (the timer's own cost, measured on a no-op, taken off) and recorded, and replayed call by call
 on a second link of the same kind as a cross-check. "Device side" is the first run's time less the
-second's link time. Then the atlas's
+second's link time, the same for both: the mean of the two sides' measurements of those identical
+operations (the ratio with either side's own is printed beside it). Then the atlas's
 seconds per move: the first ``--atlas-moves`` moves of ``armhost atlas --seed 1`` (the default
 methods and deadline, on CAN) through :func:`host.atlas.engine.move_rows` with each firmware, in one
 process, and the rows compared.
@@ -321,7 +322,14 @@ def device_side(repeats: int) -> dict[str, Any]:
                 f"{transport}: the firmwares gave different runs: {py['energies']} {c['energies']}"
             )
         ticks = py["ticks"]
-        own = {fw: best[fw]["device_s"] - io_s[fw] for fw in best}
+        # the link's operations are the same calls on both sides: one cost for them, the mean of the
+        # two sides' measurements (each side's own measurement gives the range printed beside it)
+        link = (io_s["python"] + io_s["c"]) / 2
+        own = {fw: best[fw]["device_s"] - link for fw in best}
+        own_range = (
+            (best["python"]["device_s"] - io_s["c"]) / (best["c"]["device_s"] - io_s["c"]),
+            (best["python"]["device_s"] - io_s["python"]) / (best["c"]["device_s"] - io_s["python"]),
+        )
         results[transport] = {
             "ticks": ticks,
             "link_operations": len(logs["c"]),
@@ -336,6 +344,7 @@ def device_side(repeats: int) -> dict[str, Any]:
             "python_own_us_per_tick": own["python"] / ticks * 1e6,
             "c_own_us_per_tick": own["c"] / ticks * 1e6,
             "ratio_without_io": own["python"] / own["c"],
+            "ratio_without_io_range": sorted(own_range),
             "python_wall_s": py["wall_s"],
             "c_wall_s": c["wall_s"],
         }
@@ -445,7 +454,9 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"{transport:6}: {r['ticks']} ticks; device side (firmware, endpoint, encoding) "
             f"{r['python_own_us_per_tick']:.2f} µs/tick (Python) vs {r['c_own_us_per_tick']:.2f} µs/tick "
-            f"(C): {r['ratio_without_io']:.1f}×; with the link's {r['link_operations']} operations "
+            f"(C): {r['ratio_without_io']:.1f}× ({r['ratio_without_io_range'][0]:.1f}–"
+            f"{r['ratio_without_io_range'][1]:.1f}× with either side's measure of the link); with the link's "
+            f"{r['link_operations']} operations "
             f"({r['python_io_us_per_tick']:.2f} / {r['c_io_us_per_tick']:.2f} µs/tick where they ran; "
             f"{r['python_replayed_us_per_tick']:.2f} / {r['c_replayed_us_per_tick']:.2f} replayed) "
             f"{r['python_us_per_tick']:.2f} vs "

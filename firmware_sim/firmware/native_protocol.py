@@ -585,6 +585,7 @@ class NativeDevice(_SessionView):
             self._serial, self._can = None, transport
         # a bus that counts what its receive buffer dropped (the simulator's SLCAN adapter does)
         self._counts_drops = self._can is not None and hasattr(self._can.bus, "rx_dropped")
+        self._counting: Any = self._can.bus if self._counts_drops and self._can is not None else None
         self.per_tick = per_tick
         cfg = config
         self._s = c.Device(
@@ -635,13 +636,14 @@ class NativeDevice(_SessionView):
             return
         bus = self._can
         assert bus is not None
-        receive = self._s.receive_can
+        s = self._s
         for frame in bus.read_frames(self.per_tick):
             other = frame.is_extended_id or frame.is_remote_frame or frame.is_error_frame
-            receive(frame.arbitration_id, frame.data, other)
-        counting: Any = bus.bus
-        frames = self._s.main_loop(adc_counts, counting.rx_dropped if self._counts_drops else 0)
-        if self._s.pending_events:
+            s.receive_can(frame.arbitration_id, frame.data, other)
+        frames = (
+            s.main_loop(adc_counts, self._counting.rx_dropped) if self._counting else s.main_loop(adc_counts)
+        )
+        if s.pending_events:
             self._take_events()
         if frames:
             bus.send_frames(frames)

@@ -143,18 +143,25 @@ class CanTransport(Transport):
         :class:`TransportError` for a backend's own failure) as :meth:`recv` does."""
         if self._closed:
             raise TransportClosedError("transport is closed")
-        out: list[can.Message] = []
         recv, listener = self.bus.recv, self.listener
+        if most < 1:
+            return []
         try:
-            for _ in range(most):
-                frame = recv(0)
-                if frame is None:
-                    break
+            frame = recv(0)
+            if frame is None:  # most ticks: nothing waiting
+                return []
+            out: list[can.Message] = []
+            while True:
                 if listener is not None:
                     if not frame.timestamp:
                         frame.timestamp = time.time()
                     listener(frame)
                 out.append(frame)
+                if len(out) >= most:
+                    break
+                frame = recv(0)
+                if frame is None:
+                    break
         except can.CanError as exc:
             raise _receive_failed(exc, self.where) from exc
         except Exception as exc:
