@@ -16,15 +16,12 @@ from __future__ import annotations
 import math
 import os
 import random
-import shutil
-import subprocess
-import sys
-import sysconfig
 from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from sanitized import rerun_sanitized
 
 from firmware_sim.errors import SimConfigError
 from firmware_sim.firmware import native_protocol as native
@@ -207,36 +204,7 @@ def test_built_with_sanitizers_every_test_here_passes(tmp_path: Path) -> None:
     Python's ``-fwrapv``: no undefined behaviour and no access out of bounds in the device."""
     if SANITIZED:
         pytest.skip("this is the sanitized run")
-    gcc = shutil.which("gcc")
-    asan = subprocess.run([gcc or "gcc", "-print-file-name=libasan.so"], capture_output=True, text=True)
-    if gcc is None or not Path(asan.stdout.strip()).is_file():
-        pytest.skip("gcc with libasan is not installed (Debian packages gcc, libasan8)")
-    module = tmp_path / f"_protocol{sysconfig.get_config_var('EXT_SUFFIX')}"
-    subprocess.run(
-        [gcc, "-shared", "-fPIC", "-O1", "-g", "-std=c99", "-fsanitize=undefined,address",
-         "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", f"-I{sysconfig.get_paths()['include']}",
-         f"-I{C_DIR}", *(str(C_DIR / s) for s in ("protocol.c", "control.c", "device.c", "py_protocol.c")),
-         "-o", str(module)],
-        check=True, capture_output=True, text=True,
-    )  # fmt: skip
-    runner = (
-        "import importlib.util, sys\n"
-        f"spec = importlib.util.spec_from_file_location('firmware_sim.firmware._protocol', {str(module)!r})\n"
-        "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m)\n"
-        "sys.modules['firmware_sim.firmware._protocol'] = m\n"
-        "import pytest\n"
-        f"code = pytest.main([{__file__!r}, '-q', '-x', '-p', 'no:cacheprovider'])\n"
-        "used = sys.modules['firmware_sim.firmware._protocol'].__file__\n"
-        f"assert used == {str(module)!r}, f'the run used {{used}}, not the sanitized build'\n"
-        "sys.exit(code)\n"
-    )
-    env = {
-        **os.environ, "LD_PRELOAD": asan.stdout.strip(), "PYTHONMALLOC": "malloc",
-        "ARMSIM_SANITIZED_RUN": "1", "ASAN_OPTIONS": "detect_leaks=0", "UBSAN_OPTIONS": "print_stacktrace=1",
-    }  # fmt: skip
-    run = subprocess.run([sys.executable, "-c", runner], capture_output=True, text=True, env=env, timeout=900)
-    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
-    assert " passed" in run.stdout and "runtime error" not in run.stderr
+    rerun_sanitized(tmp_path, __file__, env={"ARMSIM_SANITIZED_RUN": "1"})
 
 
 def test_a_rig_without_a_link_is_the_plant_of_a_device_attached_to_it() -> None:

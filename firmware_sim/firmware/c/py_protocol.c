@@ -817,6 +817,7 @@ static int session_init(SessionObject *self, PyObject *args, PyObject *kwargs) {
         self->on_end ? hook_on_end : NULL,
         self->reference ? hook_reference : NULL,
         self->validate ? hook_validate : NULL,
+        NULL, /* event: the reference's log is the Python endpoint's own */
     };
     const proto_status status = proto_session_init(&self->s, &c, limits, &hooks);
     if (status != PROTO_OK) {
@@ -965,26 +966,29 @@ static PyMethodDef session_methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
+/* The session's attributes, shared by Session and Device (session_of picks the struct). */
 #define COUNTER(name, k, doc) {name, (getter)session_counter, NULL, doc, (void *)(k)}
-static PyGetSetDef session_getset[] = {
-    COUNTER("state", 0, "DeviceState"),
-    COUNTER("faults", 1, "FaultFlags latched"),
-    COUNTER("expected_seq", 2, "the setpoint sequence number expected next"),
-    COUNTER("credit_limit", 3, "retired + FIFO depth, mod 2^16"),
-    COUNTER("applied", 4, "setpoints applied in this session, mod 2^32"),
-    COUNTER("retired", 5, "setpoints retired in this session (and fences), mod 2^32"),
-    COUNTER("rejected", 6, "setpoints answered with Reject"),
-    COUNTER("taken", 7, "setpoints applied over every session"),
-    COUNTER("streams_ended", 8, "streams ended by STOP, DISABLE or CLEAR_FAULT"),
-    COUNTER("streams_ran_dry", 9, "streams that ended by themselves"),
-    COUNTER("session", 10, "the open session, or None"),
-    COUNTER("tick", 11, "the tick of the last service"),
-    COUNTER("watchdog_deadline", 12, "the tick the watchdog latches at, or None unless streaming"),
-    COUNTER("last_error", 13, "PROTO_BAD_FAULT once validate answered a code that never latches"),
+#define SESSION_GETSET \
+    COUNTER("state", 0, "DeviceState"), \
+    COUNTER("faults", 1, "FaultFlags latched"), \
+    COUNTER("expected_seq", 2, "the setpoint sequence number expected next"), \
+    COUNTER("credit_limit", 3, "retired + FIFO depth, mod 2^16"), \
+    COUNTER("applied", 4, "setpoints applied in this session, mod 2^32"), \
+    COUNTER("retired", 5, "setpoints retired in this session (and fences), mod 2^32"), \
+    COUNTER("rejected", 6, "setpoints answered with Reject"), \
+    COUNTER("taken", 7, "setpoints applied over every session"), \
+    COUNTER("streams_ended", 8, "streams ended by STOP, DISABLE or CLEAR_FAULT"), \
+    COUNTER("streams_ran_dry", 9, "streams that ended by themselves"), \
+    COUNTER("session", 10, "the open session, or None"), \
+    COUNTER("tick", 11, "the tick of the last service"), \
+    COUNTER("watchdog_deadline", 12, "the tick the watchdog latches at, or None unless streaming"), \
+    COUNTER("last_error", 13, "PROTO_BAD_FAULT once validate answered a code that never latches"), \
     {"fifo", (getter)session_fifo, NULL, "the setpoints in the FIFO, in order", NULL},
+
+static PyGetSetDef session_getset[] = {
+    SESSION_GETSET
     {NULL, NULL, NULL, NULL, NULL},
 };
-#undef COUNTER
 
 static PyTypeObject SessionType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "firmware_sim.firmware._protocol.Session",
@@ -1303,24 +1307,9 @@ static PyMethodDef device_methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-#define COUNTER(name, k, doc) {name, (getter)session_counter, NULL, doc, (void *)(k)}
 #define DEVICE(name, k, doc) {name, (getter)device_counter, NULL, doc, (void *)(k)}
 static PyGetSetDef device_getset[] = {
-    COUNTER("state", 0, "DeviceState"),
-    COUNTER("faults", 1, "FaultFlags latched"),
-    COUNTER("expected_seq", 2, "the setpoint sequence number expected next"),
-    COUNTER("credit_limit", 3, "retired + FIFO depth, mod 2^16"),
-    COUNTER("applied", 4, "setpoints applied in this session, mod 2^32"),
-    COUNTER("retired", 5, "setpoints retired in this session (and fences), mod 2^32"),
-    COUNTER("rejected", 6, "setpoints answered with Reject"),
-    COUNTER("taken", 7, "setpoints applied over every session"),
-    COUNTER("streams_ended", 8, "streams ended by STOP, DISABLE or CLEAR_FAULT"),
-    COUNTER("streams_ran_dry", 9, "streams that ended by themselves"),
-    COUNTER("session", 10, "the open session, or None"),
-    COUNTER("tick", 11, "the tick of the last service"),
-    COUNTER("watchdog_deadline", 12, "the tick the watchdog latches at, or None unless streaming"),
-    COUNTER("last_error", 13, "PROTO_BAD_FAULT once validate answered a code that never latches"),
-    {"fifo", (getter)session_fifo, NULL, "the setpoints in the FIFO, in order", NULL},
+    SESSION_GETSET
     DEVICE("enabled", 0, "the drive's outputs on"),
     DEVICE("device_tick", 1, "the tick of the last ISR (-1 before the first)"),
     DEVICE("rx_dropped", 2, "bytes the receive ring had no room for (serial), mod 2^32"),
@@ -1334,7 +1323,6 @@ static PyGetSetDef device_getset[] = {
     DEVICE("events_dropped", 10, "events beyond the device's store before a read"),
     {NULL, NULL, NULL, NULL, NULL},
 };
-#undef COUNTER
 #undef DEVICE
 
 static PyTypeObject DeviceType = {
