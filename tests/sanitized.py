@@ -21,8 +21,9 @@ def rerun_sanitized(
     tmp_path: Path, test_file: str, *pytest_args: str, env: dict[str, str] | None = None
 ) -> None:
     """Build the sanitized ``_protocol`` into ``tmp_path`` and run ``test_file``'s tests on it in a
-    subprocess (``pytest_args`` select them); fails on any failure or sanitizer report, and unless
-    the run used that build. Skips where gcc or libasan is missing."""
+    subprocess (``pytest_args`` select them; ``ARMSIM_SANITIZED_RUN=1`` tells the tests to scale
+    down); fails on any failure or sanitizer report, and unless the run used that build. Skips where
+    gcc or libasan is missing."""
     gcc = shutil.which("gcc")
     asan = subprocess.run([gcc or "gcc", "-print-file-name=libasan.so"], capture_output=True, text=True)
     if gcc is None or not Path(asan.stdout.strip()).is_file():
@@ -48,7 +49,8 @@ def rerun_sanitized(
     )
     full_env = {
         **os.environ, "LD_PRELOAD": asan.stdout.strip(), "PYTHONMALLOC": "malloc",
-        "ASAN_OPTIONS": "detect_leaks=0", "UBSAN_OPTIONS": "print_stacktrace=1", **(env or {}),
+        "ASAN_OPTIONS": "detect_leaks=0", "UBSAN_OPTIONS": "print_stacktrace=1",
+        "ARMSIM_SANITIZED_RUN": "1", **(env or {}),
     }  # fmt: skip
     run = subprocess.run(
         [sys.executable, "-c", runner], capture_output=True, text=True, env=full_env, timeout=900

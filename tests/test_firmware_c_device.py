@@ -64,6 +64,7 @@ def test_the_c_device_is_the_model_tick_by_tick(link: str, seed: int, knob: Knob
     assert twins.c.rig.device is not None and twins.c.rig.device.tx_dropped == 0
 
 
+@pytest.mark.skipif(SANITIZED, reason="the traffic's reach is the harness's, not the C's")
 def test_the_scenarios_reach_what_they_are_for() -> None:
     """The traffic streams setpoints that are applied, refused ones, faults and recoveries, on
     both links: a differential run of hosts that never got anywhere would compare little."""
@@ -204,7 +205,7 @@ def test_built_with_sanitizers_every_test_here_passes(tmp_path: Path) -> None:
     Python's ``-fwrapv``: no undefined behaviour and no access out of bounds in the device."""
     if SANITIZED:
         pytest.skip("this is the sanitized run")
-    rerun_sanitized(tmp_path, __file__, env={"ARMSIM_SANITIZED_RUN": "1"})
+    rerun_sanitized(tmp_path, __file__)
 
 
 def test_a_rig_without_a_link_is_the_plant_of_a_device_attached_to_it() -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+import os
 import re
 import shutil
 import struct
@@ -68,7 +69,16 @@ pytestmark = pytest.mark.skipif(not native.AVAILABLE, reason="the C protocol ext
 C_DIR = Path(__file__).resolve().parent.parent / "firmware_sim" / "firmware" / "c"
 SEED = crc16_seed(SCHEMA_FINGERPRINT)
 STATUS = {name: value for value, name in native.STATUS_NAMES.items()}
-FAST = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SANITIZED_SCALE = 6 if os.environ.get("ARMSIM_SANITIZED_RUN") == "1" else 1
+
+
+def examples(n: int) -> int:
+    """``n`` hypothesis examples, a sixth of them in the sanitizer re-run (it checks the C, not the
+    inputs' breadth, which the plain run covers)."""
+    return max(10, n // SANITIZED_SCALE)
+
+
+FAST = settings(max_examples=examples(150), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def c_module() -> ModuleType:
@@ -268,7 +278,7 @@ def same_deframers(a: framing.Deframer, b: native.NativeDeframer) -> None:
     assert verdict(a.last_error) == b.last_status
 
 
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(200), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(wire_chunks(), max_size=25), st.lists(st.integers(1, 100), min_size=1, max_size=8))
 def test_deframer_is_the_reference_in_any_chunking(chunks: list[bytes], sizes: list[int]) -> None:
     data = b"".join(chunks)
@@ -351,7 +361,7 @@ def test_the_c_tables_are_the_reference_layouts() -> None:
 # --- the codec: encode and decode are the reference's -----------------------------------------------
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=examples(400), deadline=None)
 @given(messages())
 def test_every_message_encodes_and_decodes_as_the_reference(message: Message) -> None:
     payload = message.encode()
@@ -394,7 +404,7 @@ def raw_messages(draw: st.DrawFn) -> Message:
     return cls(*values)
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=examples(400), deadline=None)
 @given(raw_messages())
 def test_encoding_any_values_gives_the_reference_bytes_or_its_refusal(message: Message) -> None:
     assert encode_outcome(native.encode, message) == encode_outcome(lambda m: m.encode(), message)
@@ -453,7 +463,7 @@ def damaged_payloads(draw: st.DrawFn) -> tuple[int, bytes]:
     return cls.ID, bytes(payload)
 
 
-@settings(max_examples=600, deadline=None)
+@settings(max_examples=examples(600), deadline=None)
 @given(damaged_payloads())
 def test_decode_refuses_what_the_reference_refuses_in_its_words(case: tuple[int, bytes]) -> None:
     msg_id, payload = case
@@ -511,7 +521,7 @@ def test_the_encoder_saturates_a_64_bit_count_and_guards_its_buffer() -> None:
 # --- CAN: the frames and the reassembler are the reference's ----------------------------------------
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(messages(), st.integers(0, 40), st.integers(0, 7))
 def test_to_frames_is_the_reference(message: Message, node: int, tag: int) -> None:
     def frames(f: Callable[[Message, int, int, int], list[tuple[int, bytes]]]) -> object:
@@ -589,7 +599,7 @@ def same_reassemblers(a: can_mapping.CanReassembler, b: native.NativeCanReassemb
     assert can_verdict(a.last_error) == b.last_status
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(300), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(can_traffic())
 def test_reassembly_under_loss_reorder_and_damage_is_the_reference(traffic: list[tuple[int, bytes]]) -> None:
     reference, c = can_mapping.CanReassembler(SEED), native.NativeCanReassembler(SEED)
@@ -768,7 +778,9 @@ def host_traffic(
 
 
 @settings(
-    max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large]
+    max_examples=examples(120),
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
 @given(st.data())
 def test_the_c_endpoint_is_the_reference_tick_by_tick(data: st.DataObject) -> None:
