@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING, NoReturn
 
 from firmware_sim.analyzer import AnalyzerConfig
 from firmware_sim.errors import SimConfigError
-from firmware_sim.firmware.native import DEFAULT_FIRMWARE, FIRMWARES
+from firmware_sim.firmware.native import DEFAULT_FIRMWARE, FIRMWARES, FirmwareName
 from firmware_sim.rig import Pacer, Rig, RigConfig, check_initial_pose
 from protocol.errors import ProtocolError
 from protocol.robot import Robot, load_robot
@@ -202,23 +202,8 @@ def serve_command(args: argparse.Namespace) -> int:
         )
     node = link.node_id
     robot = load_robot(args.robot)
-    t0, t1, t2 = _pose(args, robot)
-    if args.telemetry_every is None:
-        args.telemetry_every = SERIAL_TELEMETRY_TICKS if link.kind == "serial" else CAN_TELEMETRY_TICKS
-    if args.telemetry_every < 1:
-        raise SimConfigError("--telemetry-every: must be at least 1")
-    if not (math.isfinite(args.status_every) and args.status_every >= 0):
-        raise SimConfigError(f"--status-every: expected seconds ≥ 0, got {args.status_every:g}")
-    if not args.duration > 0:  # NaN fails too; inf is the default (until stopped)
-        raise SimConfigError(f"--duration: expected seconds > 0, got {args.duration:g}")
-    config = RigConfig(
-        initial_deg=(t0, t1, t2),
-        telemetry_ticks=args.telemetry_every,
-        device=DeviceConfig(node_id=node),
-        # the last minute of readings (the host has them all): memory stays bounded while serving
-        analyzer=AnalyzerConfig(keep_readings=round(60 / AnalyzerConfig().update_interval_s)),
-        firmware=args.firmware,
-    )
+    telemetry = SERIAL_TELEMETRY_TICKS if link.kind == "serial" else CAN_TELEMETRY_TICKS
+    config = _serve_config(args, robot, node, telemetry, args.firmware)
     transport, where = open_link(link, config.rate_hz)
     try:
         rig = Rig(robot, transport, config)  # raises SimConfigError for a robot it cannot represent
@@ -226,6 +211,44 @@ def serve_command(args: argparse.Namespace) -> int:
         transport.close()
         raise
     rig.log_digest = False
+    mode = "realtime" if args.realtime else "lockstep"
+    header = (
+        f"controller node {node} at {config.rate_hz} Hz, {mode}, robot {robot.name}, "
+        f"actuator {robot.actuator.name}, firmware {FIRMWARE_NAMES[rig.firmware]}"
+    )
+    try:
+        _serve_ticks(args, rig, where, header, bool(args.realtime))
+    finally:
+        transport.close()
+    return 0
+
+
+def _serve_config(
+    args: argparse.Namespace, robot: Robot, node: int, telemetry_default: int, firmware: FirmwareName
+) -> RigConfig:
+    """The served rig's configuration from serve's options, each checked (SimConfigError)."""
+    pose = _pose(args, robot)
+    telemetry = telemetry_default if args.telemetry_every is None else args.telemetry_every
+    if telemetry < 1:
+        raise SimConfigError("--telemetry-every: must be at least 1")
+    if not (math.isfinite(args.status_every) and args.status_every >= 0):
+        raise SimConfigError(f"--status-every: expected seconds ≥ 0, got {args.status_every:g}")
+    if not args.duration > 0:  # NaN fails too; inf is the default (until stopped)
+        raise SimConfigError(f"--duration: expected seconds > 0, got {args.duration:g}")
+    return RigConfig(
+        initial_deg=pose,
+        telemetry_ticks=telemetry,
+        device=DeviceConfig(node_id=node),
+        # the last minute of readings (the host has them all): memory stays bounded while serving
+        analyzer=AnalyzerConfig(keep_readings=round(60 / AnalyzerConfig().update_interval_s)),
+        firmware=firmware,
+    )
+
+
+def _serve_ticks(args: argparse.Namespace, rig: Rig, where: str, header: str, realtime: bool) -> None:
+    """Serve ``rig`` until SIGINT/SIGTERM or ``--duration``: the link and the header printed, a
+    status line every ``--status-every`` seconds, and on the way out the ticks run (and the timing,
+    paced by the wall clock when ``realtime``)."""
     stop = [False]
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -234,34 +257,32 @@ def serve_command(args: argparse.Namespace) -> int:
     if threading.current_thread() is threading.main_thread():  # only there can Python take signals
         signal.signal(signal.SIGTERM, on_signal)
         signal.signal(signal.SIGINT, on_signal)
-    mode = "realtime" if args.realtime else "lockstep"
     print(where, flush=True)
-    print(
-        f"controller node {node} at {config.rate_hz} Hz, {mode}, robot {robot.name}, "
-        f"actuator {robot.actuator.name}, firmware {FIRMWARE_NAMES[rig.firmware]}",
-        flush=True,
-    )
-    pacer = Pacer(config.rate_hz)
+    print(header, flush=True)
+    rate = rig.config.rate_hz
+    pacer = Pacer(rate)
     began = time.perf_counter()
     next_status = began + args.status_every if args.status_every > 0 else math.inf
-    ticks = math.inf if math.isinf(args.duration) else round(args.duration * config.rate_hz)
+    ticks = math.inf if math.isinf(args.duration) else round(args.duration * rate)
     k = 0
     try:
         while not stop[0] and k < ticks:
-            if args.realtime:
+            if realtime:
                 pacer.wait(k)
             rig.step()
             k += 1
-            if k % 100 == 0 and time.perf_counter() >= next_status:
+            if k % 50 == 0 and time.perf_counter() >= next_status:
                 next_status += args.status_every
-                print(status(rig, pacer if args.realtime else None, time.perf_counter() - began), flush=True)
+                print(status(rig, pacer if realtime else None, time.perf_counter() - began), flush=True)
     finally:
-        transport.close()
-    elapsed = time.perf_counter() - began
-    print(f"stopped after {k} ticks ({k / config.rate_hz:.2f} s simulated in {elapsed:.2f} s)", flush=True)
-    if args.realtime:
-        print("timing: " + pacer.stats().line(), flush=True)
-    return 0
+        elapsed = time.perf_counter() - began
+        print(
+            f"stopped after {k} ticks ({k / rate:.2f} s simulated in {elapsed:.2f} s, "
+            f"{k / max(elapsed, 1e-9):.0f} ticks/s)",
+            flush=True,
+        )
+        if realtime:
+            print("timing: " + pacer.stats().line(), flush=True)
 
 
 def _pose(args: argparse.Namespace, robot: Robot) -> tuple[float, float, float]:
@@ -293,21 +314,8 @@ def serve_qemu(args: argparse.Namespace, link: LinkOptions) -> int:
     if args.firmware != DEFAULT_FIRMWARE and args.firmware != "c":
         raise SimConfigError("--target qemu runs the C firmware's image: --firmware python does not apply")
     robot = load_robot(args.robot)
-    t0, t1, t2 = _pose(args, robot)
-    telemetry = SERIAL_TELEMETRY_TICKS if args.telemetry_every is None else args.telemetry_every
-    if telemetry < 1:
-        raise SimConfigError("--telemetry-every: must be at least 1")
-    if not (math.isfinite(args.status_every) and args.status_every >= 0):
-        raise SimConfigError(f"--status-every: expected seconds ≥ 0, got {args.status_every:g}")
-    if not args.duration > 0:
-        raise SimConfigError(f"--duration: expected seconds > 0, got {args.duration:g}")
     realtime = bool(args.realtime)
-    config = RigConfig(
-        initial_deg=(t0, t1, t2),
-        telemetry_ticks=telemetry,
-        device=DeviceConfig(node_id=link.node_id),
-        analyzer=AnalyzerConfig(keep_readings=round(60 / AnalyzerConfig().update_interval_s)),
-    )
+    config = _serve_config(args, robot, link.node_id, SERIAL_TELEMETRY_TICKS, DEFAULT_FIRMWARE)
     rig = Rig(robot, None, config)
     if rig.k != _image_constants(robot):
         raise SimConfigError(
@@ -354,45 +362,15 @@ def _serve_loop(
     emulator: Emulator,
     relay: ProtocolRelay,
 ) -> int:
-    stop = [False]
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop[0] = True
-
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, on_signal)
-        signal.signal(signal.SIGINT, on_signal)
     robot = rig.robot
-    print(where, flush=True)
-    print(
+    header = (
         f"controller node {config.device.node_id} at {config.rate_hz} Hz, "
         f"{'realtime' if realtime else 'lockstep'}, robot {robot.name}, actuator {robot.actuator.name}, "
         f"firmware C image on qemu-system-arm mps2-an386 (processor in the loop; started in "
         f"{emulator.startup_s:.2f} s), telemetry every {config.telemetry_ticks} ticks (not decimated: "
-        "the UART sends at once), each tick held until UART0 has taken the host's bytes (docs/PIL.md)",
-        flush=True,
+        "the UART sends at once), each tick held until UART0 has taken the host's bytes (docs/PIL.md)"
     )
-    pacer = Pacer(config.rate_hz)
-    began = time.perf_counter()
-    next_status = began + args.status_every if args.status_every > 0 else math.inf
-    ticks = math.inf if math.isinf(args.duration) else round(args.duration * config.rate_hz)
-    k = 0
-    while not stop[0] and k < ticks:
-        if realtime:
-            pacer.wait(k)
-        rig.step()
-        k += 1
-        if k % 50 == 0 and time.perf_counter() >= next_status:
-            next_status += args.status_every
-            print(status(rig, pacer if realtime else None, time.perf_counter() - began), flush=True)
-    elapsed = time.perf_counter() - began
-    print(
-        f"stopped after {k} ticks ({k / config.rate_hz:.2f} s simulated in {elapsed:.2f} s, "
-        f"{k / max(elapsed, 1e-9):.0f} ticks/s)",
-        flush=True,
-    )
-    if realtime:
-        print("timing: " + pacer.stats().line(), flush=True)
+    _serve_ticks(args, rig, where, header, realtime)
     print("emulator: " + device.stats().line() + f"; QEMU started in {emulator.startup_s:.3f} s", flush=True)
     print("protocol: " + device.pacing_line(), flush=True)
     if relay.dropped:
