@@ -260,12 +260,7 @@ class Rig:
         duty_q15 = self.controller.isr(counts, self.reference if active else None, tick)
         if active:
             self._saturated |= self.controller.saturated
-        if self.log_digest:
-            self._digest.update(
-                struct.pack("<I3i3i3i", tick & 0xFFFFFFFF, *counts, *duty_q15, *self.controller.torque)
-            )
-        self._hardware()
-        self.duty_latched = tuple(self.motors.clamp(d / 32768) for d in duty_q15)  # type: ignore[assignment]
+        self._drive(tick, counts, duty_q15)
         if self.endpoint is not None:
             self._main_loop(tick)
         self.tick = tick + 1
@@ -286,17 +281,21 @@ class Rig:
         """One control period of the C device: its ISR, the hardware, its main loop."""
         tick = self.tick
         counts = self.encoders.read(self.state[:3])
-        duty_q15 = device.isr(counts)
-        if self.log_digest:
-            self._digest.update(
-                struct.pack("<I3i3i3i", tick & 0xFFFFFFFF, *counts, *duty_q15, *self.controller.torque)
-            )
-        self._hardware()  # outputs on or braked as the last main loop left the drive
-        self.duty_latched = tuple(self.motors.clamp(d / 32768) for d in duty_q15)  # type: ignore[assignment]
+        self._drive(tick, counts, device.isr(counts))  # outputs on or braked as the last main loop left them
         adc = self._adc() if tick % self.config.telemetry_ticks == 0 else None
         device.main_loop(adc)
         self.enabled = device.enabled
         self.tick = tick + 1
+
+    def _drive(self, tick: int, counts: list[int], duty_q15: Sequence[int]) -> None:
+        """The ISR's outputs of ``tick`` logged, the hardware's tick under last tick's duties, and
+        these duties latched for the next."""
+        if self.log_digest:
+            self._digest.update(
+                struct.pack("<I3i3i3i", tick & 0xFFFFFFFF, *counts, *duty_q15, *self.controller.torque)
+            )
+        self._hardware()
+        self.duty_latched = tuple(self.motors.clamp(d / 32768) for d in duty_q15)  # type: ignore[assignment]
 
     def run(self, ticks: int) -> None:
         """Lockstep: ``ticks`` control periods as fast as possible."""

@@ -122,7 +122,7 @@ class _Side:
         c, r = rig.controller, rig.reference
         return {
             "out": self.output(),
-            "duty": list(c.duty) if hasattr(c, "duty") else None,
+            "duty": list(c.duty),
             "torque": list(c.torque),
             "position": list(c.position),
             "velocity": list(c.velocity),

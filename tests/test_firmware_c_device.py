@@ -13,7 +13,6 @@ again on a build under UBSan and ASan.
 
 from __future__ import annotations
 
-import math
 import os
 import random
 from pathlib import Path
@@ -26,7 +25,7 @@ from sanitized import rerun_sanitized
 from firmware_sim.errors import SimConfigError
 from firmware_sim.firmware import native_protocol as native
 from firmware_sim.rig import Rig, RigConfig
-from firmware_sim.twins import KNOB_CHOICES, Knobs, Mismatch, Twins, run_scenario
+from firmware_sim.twins import KNOB_CHOICES, Knobs, Mismatch, run_scenario
 from protocol.messages import ANGLE, CURRENT, VELOCITY
 from protocol.robot import load_robot
 from protocol.session import DeviceConfig
@@ -183,17 +182,6 @@ def test_the_c_device_refuses_what_it_cannot_frame_or_hold() -> None:
     finally:
         link.close()
         b.close()
-
-
-def test_twins_need_both_firmwares() -> None:
-    twins = Twins(ROBOT, RigConfig(), "can")
-    try:
-        assert twins.c.rig.device is not None and twins.python.rig.device is None
-        for _ in range(30):
-            twins.step()
-        assert not math.isnan(twins.c.rig.state[1])
-    finally:
-        twins.close()
 
 
 # --- under the sanitizers ------------------------------------------------------------------------

@@ -584,8 +584,8 @@ class NativeDevice(_SessionView):
             capacity = per_tick
             self._serial, self._can = None, transport
         # a bus that counts what its receive buffer dropped (the simulator's SLCAN adapter does)
-        self._counts_drops = self._can is not None and hasattr(self._can.bus, "rx_dropped")
-        self._counting: Any = self._can.bus if self._counts_drops and self._can is not None else None
+        bus = None if self._can is None else self._can.bus
+        self._counting: Any = bus if hasattr(bus, "rx_dropped") else None
         self.per_tick = per_tick
         cfg = config
         self._s = c.Device(
@@ -609,8 +609,7 @@ class NativeDevice(_SessionView):
     def rx_dropped(self) -> int:
         """Units the receive path dropped: the serial ring's bytes, or the CAN bus's own count."""
         if self._can is not None:
-            bus: Any = self._can.bus  # the simulator's SLCAN adapter counts its drops
-            return int(bus.rx_dropped) if self._counts_drops else 0
+            return 0 if self._counting is None else int(self._counting.rx_dropped)
         return int(self._s.rx_dropped)
 
     def analyzer(self, power: int, energy: int, power_range: int, flags: int) -> None:

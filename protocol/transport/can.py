@@ -112,8 +112,7 @@ class CanTransport(Transport):
 
     def _send_raw(self, message: Message) -> None:
         self._tag = (self._tag + 1) & 3
-        for arbitration_id, data in to_frames(message, self.node_id, self.seed, self._tag):
-            self._send_frame(arbitration_id, data)
+        self._put(to_frames(message, self.node_id, self.seed, self._tag))
 
     def send_frames(self, frames: Iterable[tuple[int, bytes]]) -> None:
         """Put frames on the bus, in order, that the sender mapped itself (the C firmware's), as
@@ -121,21 +120,26 @@ class CanTransport(Transport):
         with self._send_lock:
             if self._closed:
                 raise TransportClosedError("transport is closed")
-            send, listener, message = self.bus.send, self.listener, can.Message
-            try:
-                for arbitration_id, data in frames:
-                    frame = message(
-                        arbitration_id=arbitration_id, data=data, is_extended_id=False, check=True
-                    )
-                    send(frame)
-                    self.sent += 1
-                    if listener is not None:  # logged as a Tx frame, stamped as received ones are
-                        frame.timestamp, frame.is_rx = time.time(), False
-                        listener(frame)
-            except can.CanError as exc:
-                raise TransportClosedError(f"CAN send failed: {exc}") from exc
-            except Exception as exc:  # a backend's own failure on what it was given or its port's state
-                raise TransportClosedError(f"CAN send failed in the bus backend: {_text(exc)}") from exc
+            self.sent += self._put(frames)
+
+    def _put(self, frames: Iterable[tuple[int, bytes]]) -> int:
+        """Put ``frames`` on the bus in order, each handed to the listener; returns how many.
+        Raises :class:`TransportClosedError` if the bus fails."""
+        send, listener, message = self.bus.send, self.listener, can.Message
+        count = 0
+        try:
+            for arbitration_id, data in frames:
+                frame = message(arbitration_id=arbitration_id, data=data, is_extended_id=False, check=True)
+                send(frame)
+                count += 1
+                if listener is not None:  # logged as a Tx frame, stamped as received ones are
+                    frame.timestamp, frame.is_rx = time.time(), False
+                    listener(frame)
+        except can.CanError as exc:
+            raise TransportClosedError(f"CAN send failed: {exc}") from exc
+        except Exception as exc:  # a backend's own failure on what it was given or its port's state
+            raise TransportClosedError(f"CAN send failed in the bus backend: {_text(exc)}") from exc
+        return count
 
     def read_frames(self, most: int) -> list[can.Message]:
         """Up to ``most`` frames the bus has waiting, without waiting: the one look a tick of a
@@ -167,18 +171,6 @@ class CanTransport(Transport):
         except Exception as exc:
             raise _backend_failed(exc) from exc
         return out
-
-    def _send_frame(self, arbitration_id: int, data: bytes) -> None:
-        try:
-            frame = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, check=True)
-            self.bus.send(frame)
-            if self.listener is not None:  # logged as a Tx frame, stamped as received ones are
-                frame.timestamp, frame.is_rx = time.time(), False
-                self.listener(frame)
-        except can.CanError as exc:
-            raise TransportClosedError(f"CAN send failed: {exc}") from exc
-        except Exception as exc:  # a backend's own failure on what it was given or its port's state
-            raise TransportClosedError(f"CAN send failed in the bus backend: {_text(exc)}") from exc
 
     @property
     def rx_dropped(self) -> int:
