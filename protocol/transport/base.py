@@ -60,6 +60,7 @@ class Transport(ABC):
         self._inbox: deque[Message] = deque()
         self._closed = False
         self._send_lock = threading.Lock()  # a host's keep-alive thread sends beside its main thread
+        self._log_lock = threading.Lock()  # ... while the main thread receives: one frame logged at a time
         self.sent = 0
         self.received = 0
         self.foreign_nodes: set[int] = set()  # node ids of well-formed frames for other nodes seen
@@ -80,6 +81,13 @@ class Transport(ABC):
     def attach(self, listener: FrameListener, *, own: bool = True) -> None:
         """Hand every frame from now on to ``listener`` too; ``own``: stop it when this closes."""
         self.listener, self._own_listener = listener, own
+
+    def _log_frame(self, frame: Any) -> None:
+        """Hand one frame to the listener (there is one), never two at once: a log file written from
+        the sending and the receiving thread together interleaves its lines."""
+        assert self.listener is not None
+        with self._log_lock:
+            self.listener(frame)
 
     def _close_raw(self) -> None:  # noqa: B027 - optional hook
         """Release the link (a backend that owns nothing needs no override)."""

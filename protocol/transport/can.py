@@ -134,7 +134,7 @@ class CanTransport(Transport):
                 count += 1
                 if listener is not None:  # logged as a Tx frame, stamped as received ones are
                     frame.timestamp, frame.is_rx = time.time(), False
-                    listener(frame)
+                    self._log_frame(frame)
         except can.CanError as exc:
             raise TransportClosedError(f"CAN send failed: {exc}") from exc
         except Exception as exc:  # a backend's own failure on what it was given or its port's state
@@ -159,7 +159,7 @@ class CanTransport(Transport):
                 if listener is not None:
                     if not frame.timestamp:
                         frame.timestamp = time.time()
-                    listener(frame)
+                    self._log_frame(frame)
                 out.append(frame)
                 if len(out) >= most:
                     break
@@ -202,7 +202,7 @@ class CanTransport(Transport):
         if self.listener is not None:
             if not frame.timestamp:  # a bus that stamps nothing (the SLCAN adapter's device side)
                 frame.timestamp = time.time()
-            self.listener(frame)
+            self._log_frame(frame)
         if frame.is_extended_id or frame.is_remote_frame or frame.is_error_frame:
             self.foreign += 1
             return

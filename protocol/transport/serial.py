@@ -231,7 +231,7 @@ class SerialTransport(Transport):
             frame = can.Message(
                 timestamp=now, arbitration_id=arbitration_id, data=data, is_extended_id=False, is_rx=received
             )
-            self.listener(frame)
+            self._log_frame(frame)
 
     def _close_raw(self) -> None:
         if self._own_port:
