@@ -204,26 +204,7 @@ def build_constants(
         rate_hz=rate_hz,
         kp_q16=q(wn * wn, 16, "the loop gain ωn²", " 1/s²"),
         kd_q16=q(2 * damping * wn, 16, "the loop gain 2ζωn", " 1/s"),
-        m1l1sq_q34=q(robot.m1 * robot.l1**2, 34, "m1·l1² (mass.m1, length.l1)", " kg·m²"),
-        ml1sq_q34=q(
-            (robot.m1 + robot.m2) * robot.l1**2, 34, "(m1 + m2)·l1² (mass.m1, mass.m2, length.l1)", " kg·m²"
-        ),
-        m2l1l2_q34=q(
-            robot.m2 * robot.l1 * robot.l2, 34, "m2·l1·l2 (mass.m2, length.l1, length.l2)", " kg·m²"
-        ),
-        m2l2sq_q34=q(robot.m2 * robot.l2**2, 34, "m2·l2² (mass.m2, length.l2)", " kg·m²"),
-        rotor_q34=q(
-            a.reflected_inertia, 34, "the reflected rotor inertia (rotor_inertia_kg_m2·gear_ratio²)", " kg·m²"
-        ),
-        g_shoulder_q28=q(
-            (robot.m1 + robot.m2) * robot.g * robot.l1,
-            28,
-            "(m1 + m2)·g·l1 (mass.m1, mass.m2, environment.g, length.l1)",
-            " N·m",
-        ),
-        g_elbow_q28=q(
-            robot.m2 * robot.g * robot.l2, 28, "m2·g·l2 (mass.m2, environment.g, length.l2)", " N·m"
-        ),
+        **_dynamics_constants(robot, a),
         inv_2pi_q30=q(1 / (2 * math.pi), 30),
         rad_per_count_qn=q(
             rad_per_count, 28 + position_shift, "the encoder's rad per count (encoder_counts_per_rev)", " rad"
@@ -242,20 +223,8 @@ def build_constants(
             "one current ADC count (current_adc_range_a, current_adc_bits)",
             " A",
         ),
-        amp_per_nm_q16=q(
-            1 / (a.gear_ratio * a.efficiency * a.torque_constant_nm_per_a), 16, _AMP_PER_NM, " A/(N·m)"
-        ),
-        amp_per_nm_backdriven_q16=q(
-            a.efficiency / (a.gear_ratio * a.torque_constant_nm_per_a), 16, _AMP_PER_NM_BACK, " A/(N·m)"
-        ),
+        **_drive_constants(a),
         backdrive_deadband_q16=q(backdrive_deadband, 16, "the gearbox's back-drive deadband", " rad/s"),
-        ohm_q16=q(a.resistance_ohm, 16, "resistance_ohm", " Ω"),
-        volt_per_rad_s_q16=q(
-            a.back_emf_v_s_per_rad * a.gear_ratio, 16, "back_emf_v_s_per_rad·gear_ratio", " V·s/rad"
-        ),
-        inv_supply_q16=q(1 / a.supply_v, 16, "1/supply_v", " 1/V"),
-        max_duty_q15=q(a.max_duty, 15, "max_duty") - (1 if a.max_duty == 1.0 else 0),
-        current_limit_q24=q(a.current_limit_a, 24, "current_limit_a", " A"),
         position_min_wire=limits.position_min,  # type: ignore[arg-type]
         position_max_wire=limits.position_max,  # type: ignore[arg-type]
         position_tolerance_wire=limits.tolerance,
@@ -264,3 +233,49 @@ def build_constants(
             hold_deceleration / rate_hz, 16, "the hold deceleration per tick", " rad/s"
         ),
     )
+
+
+def _dynamics_constants(robot: Robot, a: Actuator) -> dict[str, int]:
+    """The arm's masses, lengths, gravity and reflected rotor inertia in the Q formats the control
+    law computes M(q) and G(q) in."""
+    return {
+        "m1l1sq_q34": q(robot.m1 * robot.l1**2, 34, "m1·l1² (mass.m1, length.l1)", " kg·m²"),
+        "ml1sq_q34": q(
+            (robot.m1 + robot.m2) * robot.l1**2, 34, "(m1 + m2)·l1² (mass.m1, mass.m2, length.l1)", " kg·m²"
+        ),
+        "m2l1l2_q34": q(
+            robot.m2 * robot.l1 * robot.l2, 34, "m2·l1·l2 (mass.m2, length.l1, length.l2)", " kg·m²"
+        ),
+        "m2l2sq_q34": q(robot.m2 * robot.l2**2, 34, "m2·l2² (mass.m2, length.l2)", " kg·m²"),
+        "rotor_q34": q(
+            a.reflected_inertia, 34, "the reflected rotor inertia (rotor_inertia_kg_m2·gear_ratio²)", " kg·m²"
+        ),
+        "g_shoulder_q28": q(
+            (robot.m1 + robot.m2) * robot.g * robot.l1,
+            28,
+            "(m1 + m2)·g·l1 (mass.m1, mass.m2, environment.g, length.l1)",
+            " N·m",
+        ),
+        "g_elbow_q28": q(
+            robot.m2 * robot.g * robot.l2, 28, "m2·g·l2 (mass.m2, environment.g, length.l2)", " N·m"
+        ),
+    }
+
+
+def _drive_constants(a: Actuator) -> dict[str, int]:
+    """The motor, gearbox and H-bridge in the Q formats the drive turns torque into duty with."""
+    return {
+        "amp_per_nm_q16": q(
+            1 / (a.gear_ratio * a.efficiency * a.torque_constant_nm_per_a), 16, _AMP_PER_NM, " A/(N·m)"
+        ),
+        "amp_per_nm_backdriven_q16": q(
+            a.efficiency / (a.gear_ratio * a.torque_constant_nm_per_a), 16, _AMP_PER_NM_BACK, " A/(N·m)"
+        ),
+        "ohm_q16": q(a.resistance_ohm, 16, "resistance_ohm", " Ω"),
+        "volt_per_rad_s_q16": q(
+            a.back_emf_v_s_per_rad * a.gear_ratio, 16, "back_emf_v_s_per_rad·gear_ratio", " V·s/rad"
+        ),
+        "inv_supply_q16": q(1 / a.supply_v, 16, "1/supply_v", " 1/V"),
+        "max_duty_q15": q(a.max_duty, 15, "max_duty") - (1 if a.max_duty == 1.0 else 0),
+        "current_limit_q24": q(a.current_limit_a, 24, "current_limit_a", " A"),
+    }
