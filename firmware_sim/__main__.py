@@ -8,9 +8,9 @@ if TYPE_CHECKING:
 
 
 def entry() -> None:  # pragma: no cover - the console script; tests call firmware_sim.cli.main()
-    """:func:`firmware_sim.cli.main` under :func:`protocol.launch.launch`, which handles Ctrl-C from
+    """:func:`firmware_sim.cli.main` under :func:`protocol.cli.launch.launch`, which handles Ctrl-C from
     before the first import of it."""
-    from protocol.launch import launch
+    from protocol.cli.launch import launch
 
     def program() -> Callable[[], int]:
         from firmware_sim.cli import main

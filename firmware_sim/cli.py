@@ -45,11 +45,11 @@ from firmware_sim.analyzer import AnalyzerConfig
 from firmware_sim.errors import SimConfigError
 from firmware_sim.firmware.native import DEFAULT_FIRMWARE, FIRMWARES, FirmwareName
 from firmware_sim.rig import Pacer, Rig, RigConfig, check_initial_pose
+from protocol.cli.link_options import LinkOptions, add_link_arguments, link_options
 from protocol.errors import ProtocolError
 from protocol.robot import Robot, load_robot
 from protocol.session import DeviceConfig
 from protocol.transport.base import Transport
-from protocol.transport.options import LinkOptions, add_link_arguments, link_options
 
 if TYPE_CHECKING:
     from firmware_sim.pil import Emulator, PilDevice, ProtocolRelay
@@ -169,7 +169,7 @@ def open_link(options: LinkOptions, rate_hz: int) -> tuple[Transport, str]:
     """The device side of the link ``options`` name, with the receive budget of a controller ticked
     at ``rate_hz``, and the line that tells the host what to open (``serial: /dev/pts/N``, ``slcan:
     /dev/pts/M``, ``can: socketcan:vcan0``)."""
-    from protocol.transport.options import open_link as open_options
+    from protocol.cli.link_options import open_link as open_options
 
     if options.kind == "serial" and options.serial == "pty":
         from protocol.transport.pty import PtyPort  # POSIX only: imported where it is used
@@ -399,7 +399,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run ``armsim-device`` with ``argv``; returns the exit status. Ctrl-C before the controller
     serves is one ``error: interrupted`` line and 130; while it serves, SIGINT and SIGTERM stop it
     cleanly (status 0, with its timing statistics)."""
-    from protocol.console import Console
+    from protocol.cli.console import Console
 
     console = Console()
 

@@ -5,7 +5,7 @@
   while the host waits, so a run is deterministic and faster than real time. Each motion gets a fresh
   controller at rest at the motion's start.
 - :class:`LinkedController` — a controller running elsewhere (a process, a board) on a link the caller
-  opened (:func:`protocol.transport.options.open_link`, the link options of ``armhost run``);
+  opened (:func:`protocol.cli.link_options.open_link`, the link options of ``armhost run``);
   motions are streamed in the device's time, each after an unmeasured move to its start, and the
   controller is handed back disabled whatever ends the run.
 
@@ -129,9 +129,9 @@ class VirtualController(Controller):
         import math
 
         from firmware_sim.rig import Rig, RigConfig  # the simulator: imported only where it is started
+        from protocol.cli.link_options import DEFAULT_BAUDRATE, DEFAULT_BITRATE
         from protocol.transport import CanTransport, SerialTransport
         from protocol.transport.budget import ReceiveBudget
-        from protocol.transport.options import DEFAULT_BAUDRATE, DEFAULT_BITRATE
 
         start = (0.0, math.degrees(float(trajectory.q[0, 0])), math.degrees(float(trajectory.q[0, 1])))
         config = RigConfig(initial_deg=start, telemetry_ticks=self.telemetry_ticks, firmware=self._firmware)

@@ -26,7 +26,9 @@ def test_the_names_it_gives_are_defined_where_it_says() -> None:
         "host.experiment": ["plan_comparison", "Experiment", "Comparison"],
         "host.devices": ["VirtualController", "LinkedController"],
         "host.streaming": ["PathSamples", "PathSummary", "summarize"],
-        "protocol.session": ["HostClient", "DeviceEndpoint"],
+        "protocol.session.host": ["HostClient"],
+        "protocol.session.device": ["DeviceEndpoint"],
+        "protocol.session.common": ["DeviceConfig"],
         "protocol.messages": ["Setpoint", "Telemetry", "AnalyzerReading"],
     }
     for module, names in defined.items():

@@ -1,4 +1,4 @@
-"""Both programs' terminal conventions (protocol/console.py, protocol/launch.py): Ctrl-C at any moment
+"""Both programs' terminal conventions (protocol/cli/console.py, protocol/cli/launch.py): Ctrl-C at any moment
 is one ``error: interrupted`` line and status 130, a closed stdout ends quietly, a terminal that cannot
 encode θ gets ASCII, library log lines reach stderr with a prefix."""
 
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from protocol.console import INTERRUPTED, PIPE_CLOSED, Console
+from protocol.cli.console import INTERRUPTED, PIPE_CLOSED, Console
 
 HOST = [sys.executable, "-m", "host"]
 SHORT_RUN = ["run", "--start", "0,0", "--goal", "30,0", "--method", "linear"]
@@ -40,7 +40,7 @@ def test_an_interrupt_is_one_line_and_130() -> None:
 def test_an_interrupt_while_the_console_installs_itself(monkeypatch: pytest.MonkeyPatch) -> None:
     """A SIGINT 43 ms into ``armhost run`` once landed in Console's own set-up, after its handler was
     in place but before the command's ``try``: a traceback and status -2."""
-    import protocol.console as console_module
+    import protocol.cli.console as console_module
 
     real = console_module._tolerant
 
@@ -57,11 +57,12 @@ def test_launch_imports_nothing_python_has_not_loaded() -> None:
     """Until launch() has put its handler in place an interrupt is Python's traceback; importing
     ``signal`` for it (its enums: enum, functools, collections) took ~10 ms of that window."""
     code = (
-        "import sys; before = set(sys.modules); import protocol.launch; "
+        "import sys; before = set(sys.modules); import protocol.cli.launch; "
         "print(sorted(set(sys.modules) - before))"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert done.stdout.strip() == "['__future__', 'protocol', 'protocol.launch']", done.stdout
+    loaded = "['__future__', 'protocol', 'protocol.cli', 'protocol.cli.launch']"
+    assert done.stdout.strip() == loaded, done.stdout
 
 
 def test_an_interrupt_a_library_swallowed_still_ends_the_program() -> None:

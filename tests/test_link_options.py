@@ -1,4 +1,4 @@
-"""The one set of link options (:mod:`protocol.transport.options`) that ``armhost run`` and
+"""The one set of link options (:mod:`protocol.cli.link_options`) that ``armhost run`` and
 ``armsim-device serve`` share: python-can's bus arguments and configuration, pyserial URLs, ``--node``,
 ``--log`` on every link, and refusals that leave nothing open."""
 
@@ -16,11 +16,11 @@ import pytest
 
 from firmware_sim.cli import build_parser
 from protocol.can_mapping import CanReassembler, to_frames
+from protocol.cli.link_options import add_link_arguments, link_options, open_link_from
 from protocol.errors import TransportError
 from protocol.messages import DeviceState, FaultFlags, Heartbeat, Message, Setpoint, Telemetry
 from protocol.session import HostClient
 from protocol.transport import CanTransport, SerialTransport
-from protocol.transport.options import add_link_arguments, link_options, open_link_from
 from protocol.transport.pty import PtyPort
 
 _channels = itertools.count()

@@ -251,8 +251,8 @@ class _ServedInProcess:
     firmware = "c"
 
     def __init__(self, robot: object, idle: int) -> None:
+        from protocol.cli.link_options import DEFAULT_BAUDRATE
         from protocol.session import HostClient
-        from protocol.transport.options import DEFAULT_BAUDRATE
 
         self.device_s = 0.0
         device_end, host_end = socket_pair()

@@ -21,7 +21,7 @@ TYPE_CHECKING = False  # not typing's: importing typing would lengthen the start
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from protocol.console import Console
+    from protocol.cli.console import Console
 
 __all__ = ["entry", "main"]
 
@@ -31,7 +31,7 @@ VALUE_MAY_BE_NEGATIVE = ("--start", "--goal", "--goals-from")
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``armhost`` with ``argv`` (default: the command line); returns the exit status."""
-    from protocol.console import Console
+    from protocol.cli.console import Console
 
     console = Console()
     return console.run(lambda: _dispatch(sys.argv[1:] if argv is None else list(argv), console))
@@ -89,8 +89,8 @@ def _version() -> str:
 
 def entry() -> None:  # pragma: no cover - the console script; tests call main()
     """The ``armhost`` console script and ``python -m host``: :func:`main` under
-    :func:`protocol.launch.launch` (Ctrl-C handled from the first instruction, an exit no late signal
+    :func:`protocol.cli.launch.launch` (Ctrl-C handled from the first instruction, an exit no late signal
     turns into a traceback)."""
-    from protocol.launch import launch
+    from protocol.cli.launch import launch
 
     launch(lambda: main)

@@ -1,7 +1,7 @@
 """``armhost run``: plan the motions, stream them to a controller, report what the analyzer measured.
 
 By default the controller is started in-process (firmware_sim's rig) on a python-can ``virtual``
-bus, in lockstep; the link options (:mod:`protocol.transport.options`: ``--serial URL``, or
+bus, in lockstep; the link options (:mod:`protocol.cli.link_options`: ``--serial URL``, or
 python-can's ``-i/-c/-b…`` and configuration) stream to one running elsewhere. ``--log`` writes a
 bus log of either. The work is done by the front door's :func:`host.api.plan_move` and
 :class:`host.experiment.Experiment` on a :mod:`host.devices` controller; this module parses, calls
@@ -31,8 +31,8 @@ from host.errors import CliError, HostError, RecordingError
 from host.experiment import Comparison, Experiment
 from host.optimal import MOTION_METHODS, OPTIMAL
 from host.report import not_followed, off_prediction, paths_table, report_of, summary_json
+from protocol.cli.link_options import LinkOptions, add_link_arguments, link_options, open_link, open_log
 from protocol.robot import Robot, load_robot
-from protocol.transport.options import LinkOptions, add_link_arguments, link_options, open_link, open_log
 
 __all__ = ["add_parser", "run"]
 

@@ -5,7 +5,7 @@
 - ``can`` — :class:`CanTransport`, the CAN mapping over any python-can bus (``virtual``,
   ``socketcan``, ``slcan``, ``pcan``, …).
 
-:mod:`protocol.transport.options` is the one set of command-line link options (``--serial``,
+:mod:`protocol.cli.link_options` is the one set of command-line link options (``--serial``,
 python-can's ``-i/-c/-b…``, ``--log``) that both programs take, and opens the link they name.
 :mod:`protocol.transport.faults` wraps either link in a seeded fault injector. The backends are
 imported on first use, so that code needing only the base class does not pay for python-can.

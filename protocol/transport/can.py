@@ -82,7 +82,7 @@ class CanTransport(Transport):
     ) -> CanTransport:
         """Open a python-can bus (``interface``/``channel``/``bitrate``, as python-can names them),
         exactly as given: python-can's configuration (``CAN_*``, ``~/.canrc``) is not read here, but by
-        the command-line options (:mod:`protocol.transport.options`)."""
+        the command-line options (:mod:`protocol.cli.link_options`)."""
         options: dict[str, Any] = {"interface": interface, "channel": channel, "ignore_config": True}
         if bitrate is not None and interface != "virtual":
             options["bitrate"] = bitrate

@@ -920,7 +920,7 @@ bool proto_can_feed(proto_can_reassembler *r, uint32_t arbitration_id, const uin
     return true;
 }
 
-/* --- the session endpoint (protocol/session.py: DeviceEndpoint; protocol/limits.py: Limits) ------- */
+/* --- the session endpoint (protocol/session/device.py: DeviceEndpoint; protocol/limits.py: Limits) ------- */
 
 #define ANGLE_LIMIT 2147483647 /* ANGLE's raw range is +-(2^31 - 1): INT32_MIN is its no-value code */
 #define VELOCITY_LIMIT 32767   /* VELOCITY's */

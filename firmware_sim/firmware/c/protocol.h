@@ -2,7 +2,7 @@
  * The device side of the armsim protocol in C99: the CRC, the serial framing, the codec of every
  * message, the CAN mapping and the session endpoint. Bit for bit the Python reference
  * (protocol/crc.py, protocol/framing.py, protocol/messages.py, protocol/codec.py,
- * protocol/can_mapping.py, protocol/limits.py, DeviceEndpoint in protocol/session.py), and held to
+ * protocol/can_mapping.py, protocol/limits.py, DeviceEndpoint in protocol/session/device.py), and held to
  * it by tests/test_firmware_c_protocol.py; docs/PROTOCOL.md is the contract both implement.
  *
  * Freestanding: no heap, no floating point, no libc (only stdint.h, stddef.h, stdbool.h). All state
@@ -414,7 +414,7 @@ void proto_can_reassembler_init(proto_can_reassembler *r, uint16_t seed);
 bool proto_can_feed(proto_can_reassembler *r, uint32_t arbitration_id, const uint8_t *data, size_t length,
                     uint8_t *node, proto_message *out);
 
-/* --- the session endpoint (protocol/session.py: DeviceEndpoint) ----------------------------------- */
+/* --- the session endpoint (protocol/session/device.py: DeviceEndpoint) ----------------------------------- */
 
 /* The most setpoints the FIFO holds (a session's fifo_depth is at most this). */
 #ifndef PROTO_SESSION_FIFO

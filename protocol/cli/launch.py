@@ -1,7 +1,7 @@
 """How both programs start: Ctrl-C handled from the first instruction of ours.
 
 The console scripts (``armhost``, ``armsim-device``) and ``python -m host|firmware_sim`` call
-:func:`launch` before anything else is imported. Until the program's :class:`~protocol.console.Console`
+:func:`launch` before anything else is imported. Until the program's :class:`~protocol.cli.console.Console`
 takes over, an interrupt ends the process at once with one ``error: interrupted`` line and status 130
 (nothing has been opened yet, so there is nothing to clean up); the imports that would otherwise
 print a traceback run after this. This module imports nothing but ``os`` and ``_signal``, which
@@ -33,9 +33,9 @@ def _interrupted_while_starting(signum: int, frame: FrameType | None) -> None:
 def launch(main: Callable[[], Callable[[], int]]) -> NoReturn:
     """Install the start-up interrupt handler, then import and run the program: ``main()`` returns
     the program's entry function (imported inside it, after the handler is in place), whose exit
-    status ends the process by :meth:`~protocol.console.Console.exit`."""
+    status ends the process by :meth:`~protocol.cli.console.Console.exit`."""
     _signal.signal(_signal.SIGINT, _interrupted_while_starting)
     program = main()
-    from protocol.console import Console
+    from protocol.cli.console import Console
 
     Console.exit(program())
