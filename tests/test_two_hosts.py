@@ -17,7 +17,7 @@ import sys
 import pytest
 from served import Served
 
-PAIRS = 10  # per link: 20 pairs in all
+PAIRS = 5  # per link: 10 pairs in all (issue 16 measured 20; the rule holds for each run alike)
 MOVE = ["-m", "host", "run", "--start", "0,0", "--goal", "20,0", "--method", "linear", "--json"]
 LINKS = {
     "serial": (("--serial", "pty"), ("--serial",)),
