@@ -524,7 +524,7 @@ def test_ticks_outside_the_range_are_refused_by_both(tick: int) -> None:
     twins = fresh()
     twins.update(tick)  # refused alike, by message
     for reference in (twins.cr, twins.pr):  # and refused, not accepted alike
-        with pytest.raises(ValueError):
+        with pytest.raises(ValueError, match=r"^tick -?\d+ is (outside|before)"):
             reference.update(tick)
     twins.push((tick, (0, 0, 0), (0, 0, 0), (0, 0, 0)))
     twins.compare("refused", queue=True)

@@ -138,7 +138,7 @@ def test_crc_is_the_reference(data: bytes, seed: int, fingerprint: int) -> None:
 def test_binding_refuses_a_seed_that_does_not_fit(bad: int) -> None:
     with pytest.raises((ValueError, OverflowError)):
         native.crc16(b"x", bad)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"is not an integer in \[0, 65535\]"):
         native.NativeDeframer(bad)
 
 
@@ -514,7 +514,7 @@ def test_the_encoder_saturates_a_64_bit_count_and_guards_its_buffer() -> None:
     for n in (0, MAX_JOINTS + 1):
         assert c.encode(Setpoint.ID, header, tuple((0,) * n for _ in columns))[0] == STATUS["BAD_JOINTS"]
     assert c.encode(0x3F, (), ())[0] == STATUS["UNKNOWN_ID"]
-    with pytest.raises(ValueError):  # a raw value its wire type cannot carry never reaches the C
+    with pytest.raises(ValueError, match=r"^field 0: 70000 is not an integer"):  # never reaches the C
         c.encode(Setpoint.ID, (70000, 2), columns)
 
 
@@ -818,7 +818,7 @@ def test_a_validator_that_answers_a_code_that_never_latches_raises_in_both() -> 
         link.incoming = [Hello(PROTOCOL_VERSION, SCHEMA_FINGERPRINT, 1), Command(CommandCode.ENABLE, 1)]
         ep.service(0)
         link.incoming = [Setpoint(0, 10, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3)]
-        with pytest.raises(ValueError):
+        with pytest.raises(ValueError, match=r"never latches|not a latched fault"):
             ep.service(1)
         assert any(isinstance(m, Reject) for m in link.outbox) and ep.rejected == 1
 
@@ -829,7 +829,7 @@ def test_the_c_endpoint_refuses_what_it_cannot_hold() -> None:
     with pytest.raises(ValueError, match="describes 2 joints"):
         native.NativeDeviceEndpoint(MemoryTransport(), DeviceConfig(joint_count=3), joint_info=limits_of(2))
     ep = native.NativeDeviceEndpoint(MemoryTransport(), DeviceConfig())
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="is not a latched fault"):
         ep.latch(FaultCode.NONE)
 
 
