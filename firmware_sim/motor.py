@@ -20,6 +20,9 @@ so the integrator sees a right-hand side continuous in ω (and in i, since τ �
     η_eff = η + (1/η − η) · max(0, −tanh(sgn(i)·ω/ε)),    τ = N·kt·i·η_eff
 
 the driving form at ω = 0 and wherever sgn(i)·ω > 0, the back-driven form for sgn(i)·ω ≪ −ε.
+The firmware's drive (:meth:`firmware_sim.firmware.controller.Controller.drive`) inverts this same
+blend at the reference velocity, and the host's model (:mod:`host.energy`) predicts with it, all
+three with ε from :data:`protocol.arm.SMOOTHING_SPEED`.
 
 Powers per joint: copper i²·R; shaft ke·N·ω·i (= kt·i·N·ω, kt = ke in SI units); joint τ·ω =
 η_eff × shaft; the gearbox's loss is shaft − joint = (1 − η_eff) × shaft ≥ 0, except in a narrow

@@ -10,7 +10,7 @@ so its motor carries no current) this module computes, vectorised over the sampl
 - the motor currents by the gearbox law: the gearbox passes ``N·η·kt·i`` to the joint when the
   motor drives the load and ``N·kt·i/η`` when the load back-drives the motor, blended by
   ``η_eff = η + (1/η − η)·max(0, −tanh(sgn(i)·ω/ε))`` (ε = 0.01 rad/s; the driving form at rest),
-  so ``i = τ / (N·kt·η_eff)``;
+  so ``i = τ / (N·kt·η_eff)``, the current the firmware's drive commands too (it inverts the same law);
 - the bridge: winding voltage ``V = R·i + ke·N·ω``, duty ``d = V / V_s`` (it must stay within
   ``max_duty``), copper loss ``R·i²``, shaft power ``ke·N·ω·i`` and, the bridge being ideal, supply
   power ``Σ V·i + V_s·I_q`` with the board's quiescent current ``I_q`` (regeneration counts
@@ -33,7 +33,7 @@ import numpy as np
 from host.errors import MotionInfeasibleError
 from host.trajectory import Trajectory
 from host.window import window_for
-from protocol.arm import ArmParameters, coriolis_scale, planar_gravity, planar_mass
+from protocol.arm import SMOOTHING_SPEED, ArmParameters, coriolis_scale, planar_gravity, planar_mass
 from protocol.robot import Actuator, Robot
 
 __all__ = [
@@ -53,8 +53,8 @@ __all__ = [
     "window_energy",
 ]
 
-COULOMB_SPEED = 0.01  # rad/s over which Coulomb friction changes sign (tanh), as in the plant
-GEARBOX_SPEED = 0.01  # rad/s over which the gearbox passes from driving to back-driven (ε)
+COULOMB_SPEED = SMOOTHING_SPEED  # rad/s over which Coulomb friction changes sign (tanh), as in the plant
+GEARBOX_SPEED = SMOOTHING_SPEED  # rad/s over which the gearbox passes from driving to back-driven (ε)
 JOINTS = ("θ1", "θ2")
 
 

@@ -44,6 +44,7 @@ from typing import Any
 from protocol.robot import Actuator, Robot
 
 __all__ = [
+    "SMOOTHING_SPEED",
     "ArmDynamics",
     "ArmParameters",
     "Drive",
@@ -55,6 +56,11 @@ __all__ = [
 
 State = tuple[float, float, float, float, float, float]  # θ0, θ1, θ2, θ̇0, θ̇1, θ̇2
 Drive = Callable[[tuple[float, ...]], tuple[float, float, float]]  # joint velocities → torques
+
+SMOOTHING_SPEED = 0.01
+"""rad/s over which the plant smooths its two kinks at rest by tanh(ω/ε): Coulomb friction's sign and
+the gearbox law's passage from driving to back-driven (:mod:`firmware_sim.motor`). The host's energy
+model and the firmware's drive (its constant ``backdrive_deadband_q16``) take theirs from here."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,7 +76,7 @@ class ArmParameters:
     rotor_inertia: tuple[float, float, float] = (0.0, 0.0, 0.0)
     viscous: tuple[float, float, float] = (0.0, 0.0, 0.0)
     coulomb: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    coulomb_speed: float = 0.01
+    coulomb_speed: float = SMOOTHING_SPEED
 
     @classmethod
     def of(cls, robot: Robot, actuator: Actuator | None = None, *, arm_only: bool = False) -> ArmParameters:

@@ -30,6 +30,7 @@ import math
 from dataclasses import dataclass
 
 from firmware_sim.errors import SimConfigError
+from protocol.arm import SMOOTHING_SPEED
 from protocol.fixed import Fixed
 from protocol.limits import Limits
 from protocol.messages import ANGLE, TORQUE, VELOCITY
@@ -132,8 +133,10 @@ class FirmwareConstants:
     current_per_adc_q24: int
     # drive
     amp_per_nm_q16: int  # 1 / (N η kt): the motor drives the load (and holding)
-    amp_per_nm_backdriven_q16: int  # η / (N kt): the load back-drives the motor (τ·ω < 0)
-    backdrive_deadband_q16: int  # Q16 rad/s: a |velocity| at or below it drives (holding)
+    amp_per_nm_backdriven_q16: int  # η / (N kt): the load back-drives the motor (τ·ω ≪ −ε)
+    # Q16 rad/s: ε, the speed over which the drive blends the two as the gearbox law does (tanh);
+    # named for the hard deadband it was before issue 19, item 4 (the C bindings read it by name)
+    backdrive_deadband_q16: int
     ohm_q16: int
     volt_per_rad_s_q16: int  # ke · N: back-EMF per joint velocity
     inv_supply_q16: int
@@ -168,17 +171,18 @@ def build_constants(
     damping: float = 1.0,
     hold_deceleration: float = 20.0,
     velocity_filter_shift: int = 2,
-    backdrive_deadband: float = 0.01,
+    gearbox_speed: float = SMOOTHING_SPEED,
 ) -> FirmwareConstants:
     """The integer constants for ``robot`` driven by ``actuator`` (default: the robot's preset);
-    ``backdrive_deadband`` (rad/s) is the speed below which the drive takes the gearbox's driving
-    form (see :meth:`Controller.drive`). Raises :class:`SimConfigError` for values the firmware
+    ``gearbox_speed`` (rad/s) is ε, the speed over which the drive passes from the gearbox's driving
+    form to its back-driven one by tanh, as the plant's gearbox law does (see
+    :meth:`Controller.drive`; 0: at once). Raises :class:`SimConfigError` for values the firmware
     cannot use."""
     a = actuator or robot.actuator
     if not 100 <= rate_hz <= 20000:
         raise SimConfigError("rate_hz must be 100..20000")
-    if not (math.isfinite(backdrive_deadband) and backdrive_deadband >= 0):
-        raise SimConfigError(f"backdrive_deadband must be ≥ 0 rad/s, not {backdrive_deadband!r}")
+    if not (math.isfinite(gearbox_speed) and gearbox_speed >= 0):
+        raise SimConfigError(f"gearbox_speed must be ≥ 0 rad/s, not {gearbox_speed!r}")
     wn = 2 * math.pi * natural_frequency_hz
     if wn / rate_hz > 0.2:
         raise SimConfigError(f"ωn·T = {wn / rate_hz:.2f}: too fast a loop for {rate_hz} Hz (keep it ≤ 0.2)")
@@ -224,7 +228,7 @@ def build_constants(
             " A",
         ),
         **_drive_constants(a),
-        backdrive_deadband_q16=q(backdrive_deadband, 16, "the gearbox's back-drive deadband", " rad/s"),
+        backdrive_deadband_q16=q(gearbox_speed, 16, "the gearbox law's smoothing speed", " rad/s"),
         position_min_wire=limits.position_min,  # type: ignore[arg-type]
         position_max_wire=limits.position_max,  # type: ignore[arg-type]
         position_tolerance_wire=limits.tolerance,

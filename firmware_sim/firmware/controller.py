@@ -8,8 +8,8 @@ reference's acceleration), computes the computed-torque law
     τ = M(q) (q̈d + Kd (q̇d − q̇) + Kp (qd − q)) + C(q, q̇) + G(q) + τ_ff
 
 with M including the rotors' reflected inertia, and turns τ into a current (through the gearbox's
-efficiency the way power flows, :meth:`Controller.drive`), a voltage (resistive drop plus back-EMF)
-and a PWM duty within the current and duty limits. Q formats: see
+efficiency the way power flows, blended over ε as the gearbox law is: :meth:`Controller.drive`), a
+voltage (resistive drop plus back-EMF) and a PWM duty within the current and duty limits. Q formats: see
 :mod:`firmware_sim.firmware.constants`. Joint order: θ0 (base yaw), θ1 (shoulder), θ2 (elbow).
 """
 
@@ -25,7 +25,15 @@ from firmware_sim.firmware.constants import (
 )
 from firmware_sim.firmware.fixedpoint import angle_to_turn, cos_q30, div, mul, sat32, sin_q30, wrap32
 
-__all__ = ["QUEUE_CAPACITY", "TICK_LIMIT", "Controller", "FixedSetpoint", "Reference"]
+__all__ = [
+    "BLEND_SPAN",
+    "QUEUE_CAPACITY",
+    "TICK_LIMIT",
+    "Controller",
+    "FixedSetpoint",
+    "Reference",
+    "backdrive_blend_q16",
+]
 
 # A setpoint in firmware units: (target tick, positions Q28, velocities Q16, torque feed-forwards Q28).
 FixedSetpoint = tuple[int, tuple[int, int, int], tuple[int, int, int], tuple[int, int, int]]
@@ -38,6 +46,25 @@ keeps it from filling; a push beyond it raises (the C firmware's queue is this s
 TICK_LIMIT = 1 << 62
 """Ticks lie in [−TICK_LIMIT, TICK_LIMIT): the C firmware's int64 tick arithmetic stays exact there (a
 1 kHz counter from 0 reaches 2⁶² in 1.46e8 years)."""
+BLEND_SPAN = 5
+"""Back-driving speeds at or beyond ``BLEND_SPAN``·ε take the back-driven form whole (tanh(5) is 1
+within 9.1e-5)."""
+
+
+def backdrive_blend_q16(speed_q16: int, eps_q16: int) -> int:
+    """tanh(v/ε) in Q16 for a back-driving speed 0 ≤ v < :data:`BLEND_SPAN`·ε (both Q16 rad/s,
+    ε > 0): the [7/6] Padé approximant of Lambert's continued fraction,
+    x(135135 + 17325x² + 378x⁴ + x⁶) / (135135 + 62370x² + 3150x⁴ + 28x⁶), x = v/ε in Q16, within
+    1.0e-4 of tanh on [0, 5] and increasing there. Bounds: x < 5·2¹⁶, so x⁶ < 2³⁰ and the
+    numerator x·(…) < 2⁵⁵."""
+    x = div(speed_q16 * (1 << 16), eps_q16)
+    x2 = mul(x, x, 16)
+    x4 = mul(x2, x2, 16)
+    x6 = mul(x4, x2, 16)
+    one = 1 << 16
+    num = x * (135135 * one + 17325 * x2 + 378 * x4 + x6)
+    den = 135135 * one + 62370 * x2 + 3150 * x4 + 28 * x6
+    return div(num, den)
 
 
 def from_wire(target_tick: int, position_urad: tuple[int, ...], velocity_mrad_s: tuple[int, ...],
@@ -287,19 +314,36 @@ class Controller:
     def drive(self, tau: Vector, motion: Vector) -> Vector:
         """Torque → current (limited) → voltage (R·i + back-EMF) → duty (limited), per joint.
 
-        The current depends on which way power flows through the gearbox (the law is in
-        :mod:`firmware_sim.motor`), decided per joint by the sign of τ·ω with ω = ``motion`` (Q16
-        rad/s; the ISR passes the reference velocity, which is free of encoder noise and exactly 0
-        while holding): beyond the deadband and against the torque, the load back-drives the motor
-        and i = τ·η/(N·kt); otherwise (driving, or |ω| within the deadband) i = τ/(N·η·kt).
+        The current inverts the gearbox law of :mod:`firmware_sim.motor`, per joint, at ω =
+        ``motion`` (Q16 rad/s; the ISR passes the reference velocity, which is free of encoder noise
+        and exactly 0 while holding): ``i = τ / (N·kt·η_eff)`` with ``η_eff = η + (1/η − η)·b``,
+        ``b = tanh(v/ε)`` where the load back-drives the motor at the speed v = −sgn(τ)·ω > 0
+        (:func:`backdrive_blend_q16`), else b = 0 (driving, and holding). ε is
+        ``backdrive_deadband_q16``. In the current per torque of the driving form, A0 = 1/(N·η·kt),
+        and of the back-driven one, A1 = η/(N·kt): ``1/A = 1/A0 + (1/A1 − 1/A0)·b``, so
+        ``i = i0 · A1 / (A1 + (A0 − A1)·b)`` with ``i0 = τ·A0``.
+
+        A hard switch at a deadband (the drive before issue 19, item 4) is not what the arm does:
+        at 0.5·ε the motor's torque is already 1.8 times the driving form's, so a joint planned to
+        creep at |ω| < ε was driven as if it held, stuck while its reference went on, and was
+        held at up to three times the current the model planned (elbow flip (45°,90°)→(45°,−90°):
+        the shoulder's creep at −0.005 rad/s; 8.7% more supply energy than predicted).
         """
         k = self.k
-        limit, max_duty, band = k.current_limit_q24, k.max_duty_q15, k.backdrive_deadband_q16
+        limit, max_duty, eps = k.current_limit_q24, k.max_duty_q15, k.backdrive_deadband_q16
+        a0, a1 = k.amp_per_nm_q16, k.amp_per_nm_backdriven_q16
         saturated = 0
         for j in range(3):
             t, w = tau[j], motion[j]
-            backdriven = (w > band and t < 0) or (w < -band and t > 0)
-            i = mul(t, k.amp_per_nm_backdriven_q16 if backdriven else k.amp_per_nm_q16, 20)
+            against = -w if t > 0 else w if t < 0 else 0  # the speed the load back-drives at
+            if against <= 0:
+                i = mul(t, a0, 20)
+            elif eps > 0 and against < BLEND_SPAN * eps:
+                b = backdrive_blend_q16(against, eps)
+                ratio = sat32(div(a1 * (1 << 30), a1 + mul(a0 - a1, b, 16)))  # Q30: A / A0
+                i = mul(mul(t, a0, 20), ratio, 30)
+            else:
+                i = mul(t, a1, 20)
             if i > limit or i < -limit:
                 i = limit if i > 0 else -limit
                 saturated |= 1 << j

@@ -443,22 +443,51 @@ void fw_controller_computed_torque(struct fw_controller *c, const struct fw_refe
                                 r->torque_q28[2]);
 }
 
+/* controller.backdrive_blend_q16: tanh(v/eps) in Q16 for a back-driving speed 0 <= v < BLEND_SPAN·eps
+ * (Q16 rad/s, eps > 0), the [7/6] Pade approximant of Lambert's continued fraction. v < 2^31 and
+ * v/eps < 5: x = v·2^16/eps < 5·2^16 (v·2^16 < 2^47), so x^2 < 25·2^16, x^4 < 625·2^16, x^6 < 2^30
+ * (no fw_mul saturates), the numerator x·(...) < 2^19 · 2^36 = 2^55 and the denominator > 0. */
+#define BLEND_SPAN 5
+static int32_t backdrive_blend_q16(int64_t speed_q16, int64_t eps_q16)
+{
+    const int64_t one = INT64_C(1) << 16;
+    const int64_t x = fw_div(speed_q16 * one, eps_q16);
+    const int64_t x2 = fw_mul(x, x, 16);
+    const int64_t x4 = fw_mul(x2, x2, 16);
+    const int64_t x6 = fw_mul(x4, x2, 16);
+    const int64_t num = x * (135135 * one + 17325 * x2 + 378 * x4 + x6);
+    const int64_t den = 135135 * one + 62370 * x2 + 3150 * x4 + 28 * x6;
+    return (int32_t)fw_div(num, den); /* <= 2^16: tanh < 1 */
+}
+
 void fw_controller_drive(struct fw_controller *c, const int32_t tau_q28[FW_JOINTS],
                          const int32_t motion_q16[FW_JOINTS])
 {
     const struct fw_constants *k = c->k;
     const int64_t limit = k->current_limit_q24, max_duty = k->max_duty_q15; /* >= 0 */
-    const int64_t band = k->backdrive_deadband_q16;
+    const int64_t eps = k->backdrive_deadband_q16;
+    const int64_t a0 = k->amp_per_nm_q16, a1 = k->amp_per_nm_backdriven_q16;
     uint32_t saturated = 0;
     int j;
 
     for (j = 0; j < FW_JOINTS; ++j) {
         const int32_t t = tau_q28[j];
         const int64_t w = motion_q16[j];
-        const bool backdriven = (w > band && t < 0) || (w < -band && t > 0); /* -band: in 64 bits */
-        int32_t i = fw_mul(t, backdriven ? k->amp_per_nm_backdriven_q16 : k->amp_per_nm_q16, 20);
+        const int64_t against = t > 0 ? -w : t < 0 ? w : 0; /* the load back-drives at this speed */
+        int32_t i;
         int64_t volts;
         int32_t duty;
+        if (against <= 0) {
+            i = fw_mul(t, a0, 20);
+        } else if (eps > 0 && against < BLEND_SPAN * eps) {
+            /* b <= 2^16: |(a0 - a1)·b| < 2^48; |a1·2^30| < 2^61; the ratio saturated to int32, so
+             * |i0 · ratio| < 2^62 */
+            const int64_t b = backdrive_blend_q16(against, eps);
+            const int32_t ratio = fw_sat32(fw_div(a1 * (INT64_C(1) << 30), a1 + fw_mul(a0 - a1, b, 16)));
+            i = fw_mul(fw_mul(t, a0, 20), ratio, 30);
+        } else {
+            i = fw_mul(t, a1, 20);
+        }
         if (i > limit || i < -limit) {
             i = (int32_t)(i > 0 ? limit : -limit);
             saturated |= 1u << j;
