@@ -22,7 +22,10 @@ The gap is given in joules and in points of saving: ``100·(E_default − E_refe
 0.5. The planner's time is the default motion's own (:attr:`host.optimal.OptimalMotion.timings_ms`),
 the reference's the wall time of every start's solve::
 
-    .venv/bin/python bench/bench_reference.py [--only N] [--json FILE]
+    .venv/bin/python bench/bench_reference.py [--only N] [--json FILE] [--cache FILE]
+
+``--cache`` keeps each move's reference trajectory (its 1 kHz positions) in a JSON file: a re-run
+finds it there, streams it through the rig again without solving, and re-plans only the default.
 
 Needs the ``bench`` extra (``pip install -e '.[bench]'``: CasADi, which bundles IPOPT).
 """
@@ -239,6 +242,7 @@ def bench_move(
     goal_deg: tuple[float, float],
     what: str,
     factor: float,
+    cache: dict[str, Any] | None = None,
 ) -> Row:
     vmax = robot.limits.velocity_rad_s
     start, goal = grid.index_of(start_deg, "start"), grid.index_of(goal_deg, "goal")
@@ -265,7 +269,17 @@ def bench_move(
     p0, p1 = np.radians(np.array(start_deg, dtype=float)), np.radians(np.array(goal_deg, dtype=float))
     best: tuple[float, Trajectory, str] | None = None
     solve_s = 0.0
-    for name, guess in guesses(robot, p0, p1, default.trajectory, slowed or fast, n, duration).items():
+    key = f"{start_deg}->{goal_deg} x{factor:g} by {deadline_s:.3f} s"
+    starts = guesses(robot, p0, p1, default.trajectory, slowed or fast, n, duration)
+    if cache is not None and key in cache:  # the solves already done: stream their best again
+        kept = cache[key]
+        starts = {}
+        traj = from_positions(
+            np.array(kept["q"]), rate_hz=1000.0, velocity_limit=vmax * 1.001,
+            acceleration_limit=ACCELERATION_LIMIT * 1.001,
+        )  # fmt: skip
+        best, solve_s = (window_energy(robot, traj, window).supply_j, traj, kept["from"]), kept["solve_s"]
+    for name, guess in starts.items():
         try:
             traj, wall = collocate(
                 robot, p0, p1, guess, duration_s=duration, acceleration_limit=ACCELERATION_LIMIT
@@ -281,6 +295,8 @@ def bench_move(
             best = (model_j, traj, name)
     assert best is not None, "no start converged"
     model_j, reference, from_name = best
+    if cache is not None:
+        cache[key] = {"q": reference.q.tolist(), "from": from_name, "solve_s": solve_s}
     samples = controller.run_path(
         reference, method="reference", every=round(reference.rate_hz / STREAM_RATE), window_s=window,
         resistance_ohm=robot.actuator.resistance_ohm,
@@ -304,7 +320,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     parser.add_argument("--only", type=int, nargs="*", default=None, help="bench moves by number (from 0)")
     parser.add_argument("--json", metavar="FILE", default=None, help="also write the rows as JSON")
+    parser.add_argument(
+        "--cache", metavar="FILE", default=None,
+        help="keep the reference's trajectories here; a move found in it streams them again, unsolved",
+    )  # fmt: skip
     args = parser.parse_args()
+    cache: dict[str, Any] | None = None
+    if args.cache:
+        try:
+            with open(args.cache, encoding="utf-8") as f:
+                cache = json.load(f)
+        except FileNotFoundError:
+            cache = {}
     robot = load_robot()
     grid = Grid.for_robot(robot)
     costs = power_map(robot, grid)
@@ -316,7 +343,10 @@ def main() -> None:
         print(
             f"#{k} ({s[0]:g}°, {s[1]:g}°) → ({g[0]:g}°, {g[1]:g}°), {what}, deadline ×{factor:g}", flush=True
         )
-        rows.append(bench_move(robot, grid, costs, s, g, what, factor))
+        rows.append(bench_move(robot, grid, costs, s, g, what, factor, cache))
+        if args.cache and cache is not None:
+            with open(args.cache, "w", encoding="utf-8") as f:
+                json.dump(cache, f)
         r = rows[-1]
         print(
             f"  linear {r.linear_j:.4f} J, default {r.default_j:.4f} J, reference {r.reference_j:.4f} J: "
