@@ -48,7 +48,7 @@ demo: $(STAMP)
 	$(BIN)/armhost run --start 0,0 --goal 90,0 --compare paper --compare linear --deadline 1.21 --record demo.rrd
 
 test: $(TEST_STAMP) lint
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest --durations=15
 
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check .
