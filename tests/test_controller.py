@@ -182,16 +182,18 @@ def test_integer_ctc_matches_float_reference(
 
 
 def float_drive(
-    a: Actuator, tau: list[float], motion: list[float], velocity: list[float], deadband: float = 0.01
+    a: Actuator, tau: list[float], motion: list[float], velocity: list[float], epsilon: float = 0.01
 ) -> tuple[list[float], list[float]]:
-    """Currents (A) and duties of the drive in float64: power flowing back through the gearbox (τ·ω < 0
-    with |ω| beyond the deadband) needs τ·η/(N·kt), driving or holding τ/(N·η·kt); then the current
-    and duty limits, the voltage R·i + ke·N·q̇ over the supply."""
+    """Currents (A) and duties of the drive in float64: the gearbox law of firmware_sim.motor
+    inverted at the reference velocity ω, i = τ/(N·kt·η_eff) with η_eff = η + (1/η − η)·max(0,
+    −tanh(sgn(τ)·ω/ε)) (τ/(N·η·kt) driving or holding, τ·η/(N·kt) once the load back-drives the motor
+    well beyond ε); then the current and duty limits, the voltage R·i + ke·N·q̇ over the supply."""
     currents, duties = [], []
     for t, w, v in zip(tau, motion, velocity, strict=True):
-        back = abs(w) > deadband and t * w < 0
         n_kt = a.gear_ratio * a.torque_constant_nm_per_a
-        i = t * a.efficiency / n_kt if back else t / (n_kt * a.efficiency)
+        eta = a.efficiency
+        back = max(0.0, -math.tanh(math.copysign(1.0, t) * w / epsilon)) if t != 0 else 0.0
+        i = t / (n_kt * (eta + (1 / eta - eta) * back))
         i = max(-a.current_limit_a, min(a.current_limit_a, i))
         duty = (a.resistance_ohm * i + a.back_emf_v_s_per_rad * a.gear_ratio * v) / a.supply_v
         currents.append(i)
@@ -200,28 +202,29 @@ def float_drive(
 
 
 @pytest.mark.parametrize(
-    ("torque", "motion", "flow"),
+    ("torque", "motion", "back"),
     [
-        (0.02, -0.5, "back-driven"),  # holding the arm up while it is lowered
-        (-0.02, 0.5, "back-driven"),  # braking a joint moving up
-        (0.02, 0.5, "driving"),
-        (-0.02, -0.5, "driving"),
-        (0.02, 0.0, "driving"),  # holding at rest
-        (0.02, -0.009, "driving"),  # within the deadband
-        (-0.02, 0.009, "driving"),
-        (0.02, -0.011, "back-driven"),  # just beyond it
+        (0.02, -0.5, 1.0),  # holding the arm up while it is lowered: back-driven
+        (-0.02, 0.5, 1.0),  # braking a joint moving up
+        (0.02, 0.5, 0.0),  # driving
+        (-0.02, -0.5, 0.0),
+        (0.02, 0.0, 0.0),  # holding at rest
+        (0.02, -0.009, math.tanh(0.9)),  # within the gearbox law's band: blended as the law blends
+        (-0.02, 0.009, math.tanh(0.9)),
+        (0.02, 0.009, 0.0),  # driving, however slowly
+        (0.02, -0.011, math.tanh(1.1)),
     ],
 )
 def test_drive_takes_the_gearbox_the_way_power_flows(
-    robot: Robot, torque: float, motion: float, flow: str
+    robot: Robot, torque: float, motion: float, back: float
 ) -> None:
     a = robot.actuator
     k = constants(robot)
     ctl = Controller(k)
     ctl.drive([round(torque * 2**28)] * 3, [round(motion * 2**16)] * 3)
-    n_kt = a.gear_ratio * a.torque_constant_nm_per_a
-    expected = torque * a.efficiency / n_kt if flow == "back-driven" else torque / (n_kt * a.efficiency)
-    assert ctl.current[0] / 2**24 == pytest.approx(expected, rel=2e-5)
+    n_kt, eta = a.gear_ratio * a.torque_constant_nm_per_a, a.efficiency
+    expected = torque / (n_kt * (eta + (1 / eta - eta) * back))
+    assert ctl.current[0] / 2**24 == pytest.approx(expected, rel=3e-4)  # ε in Q16 and the drive's tanh
 
 
 def test_holding_torque_at_rest_is_eq_7(robot: Robot) -> None:
