@@ -71,12 +71,22 @@ def find_qemu() -> str | None:
 
 
 def default_image() -> Path:
-    """The image ``make image`` builds, built first when this is a source tree without it."""
+    """The image ``make image`` builds. In a source tree with the toolchain, ``make image`` runs first
+    every time (it rebuilds only what changed, in well under a second when nothing did): an image
+    older than the firmware's sources would run another firmware than the rig's, silently. Raises
+    :class:`PilError` when the build fails or there is no image."""
     elf = ROOT / "build" / "mps2_an386" / "firmware.elf"
-    if not elf.exists() and (ROOT / "Makefile").exists() and shutil.which("arm-none-eabi-gcc"):
-        subprocess.run(
-            ["make", "--no-print-directory", "-s", "image"], cwd=ROOT, check=False, capture_output=True
+    if (ROOT / "Makefile").exists() and shutil.which("arm-none-eabi-gcc"):
+        made = subprocess.run(
+            ["make", "--no-print-directory", "-s", "image"],
+            cwd=ROOT,
+            check=False,
+            capture_output=True,
+            text=True,
         )
+        if made.returncode != 0:
+            why = (made.stderr.strip().splitlines() or ["make image failed"])[-1]
+            raise PilError(f"the firmware image did not build: {why}")
     if not elf.exists():
         raise PilError(
             f"no firmware image at {elf}: run 'make image' (it needs the Debian package gcc-arm-none-eabi)"

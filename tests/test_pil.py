@@ -19,7 +19,7 @@ import pytest
 from served import Served
 
 from firmware_sim.firmware import native_protocol
-from firmware_sim.pil import Emulator, PilDevice
+from firmware_sim.pil import Emulator, PilDevice, default_image
 from firmware_sim.rig import Rig, RigConfig
 from protocol.crc import crc16_seed
 from protocol.framing import Deframer, encode_frame
@@ -287,6 +287,17 @@ class _ServedInProcess:
 
     def close(self) -> None:
         pass
+
+
+def test_serve_builds_the_image_again_when_the_firmware_is_newer() -> None:
+    """serve --target qemu's image is never older than the firmware's sources: it once ran an image
+    built before the drive changed (issue 19's gearbox blend), 108 µJ off the in-process C firmware
+    on the linear path, with nothing said."""
+    elf = default_image()
+    os.utime(elf, (1, 1))  # older than every source
+    assert default_image() == elf
+    sources = [*ROOT.glob("firmware_sim/firmware/c/*.[ch]"), *ROOT.glob("firmware_sim/firmware/c/board/*/*")]
+    assert elf.stat().st_mtime >= max(p.stat().st_mtime for p in sources)
 
 
 RUN = ["run", "--start", "0,0", "--goal", "90,0", "--compare", "linear", "--json"]
