@@ -14,9 +14,13 @@ a window shared by every motion compared (the deadline plus the hold, in whole a
    coarsely to rank them, then the best and the straight line finely;
 3. refines the best: its grid path smoothed more widely (the FIR filters of
    :func:`host.trajectory.from_path` built for lower accelerations, which lower and broaden the
-   rounded corners), each timed optimally; the refined motion is kept only if it predicts less
-   energy;
-4. never returns a motion the model predicts to cost more than the optimally timed straight line,
+   rounded corners), each timed optimally, then bent by a pattern search (:mod:`host.shaping`);
+   each refined shape is kept only if it predicts less energy;
+4. refines the motion so found in path and timing together, as one problem on the joint
+   trajectory warm-started from it (:mod:`host.refine`: the grid's paths stop where their graph
+   does, and a timing along a fixed path cannot move it), kept only if the exact model prices it
+   lower and its samples keep every limit;
+5. never returns a motion the model predicts to cost more than the optimally timed straight line,
    nor than the straight line slowed uniformly to the deadline (:mod:`host.baselines`).
 """
 
@@ -37,6 +41,8 @@ from host.energy import WindowEnergy, checked_from_path, hold_power, window_ener
 from host.errors import MotionInfeasibleError, PlanningError, TrajectoryError
 from host.grid import Grid
 from host.planning import METHODS, plan
+from host.refine import refined_motion
+from host.shaping import bend, inside, wider_rounding
 from host.timing import SmoothPath, TimeScaling, optimal_timing
 from host.trajectory import Trajectory, from_path
 from host.window import window_for
@@ -55,9 +61,10 @@ HOLD = "hold"  # ``chosen`` where start and goal are the same pose: no motion, t
 PLANNED_SPREAD = 0.03  # candidates costing more than this above the cheapest, as planned, are not timed
 ROUNDING = 0.75  # candidates are rounded by from_path for this fraction of the acceleration limit
 ROUNDINGS = (1.0, 0.55)  # the refinement's other roundings
-BENT = "bent"  # in ``chosen``: the path bent by the joint refinement (:func:`_bend`)
+BENT = "bent"  # in ``chosen``: the path bent by a pattern search (:func:`host.shaping.bend`)
 BEND_STEPS_DEG = (24.0, 8.0, 3.0)  # the pattern search's steps of each offset's amplitude
 BEND_BUDGET = 40  # coarse timings the bending may spend
+JOINTLY = "; refined jointly"  # in ``chosen``: path and timing then refined together (host.refine)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -126,6 +133,11 @@ class OptimalMotion:
         shaped, and how it is timed."""
         if self.holds_still:
             return "none: start and goal are the same pose"
+        if self.chosen.endswith(JOINTLY):
+            return (
+                dataclasses.replace(self, chosen=self.chosen.removesuffix(JOINTLY)).chosen_text
+                + "; then path and timing refined together as one problem, from that motion"
+            )
         names, _, shaped = self.chosen.partition(", ")
         if shaped == BENT or shaped.endswith(" and " + BENT):
             unbent = names + ("" if shaped == BENT else ", " + shaped.removesuffix(" and " + BENT))
@@ -209,18 +221,6 @@ def _reflect(points: np.ndarray, start: np.ndarray, goal: np.ndarray) -> np.ndar
     return np.asarray(start + 2 * np.outer(rel @ axis, axis) - rel)
 
 
-def _inside(robot: Robot, points: np.ndarray) -> bool:
-    lim = robot.limits
-    t1, t2 = np.degrees(points[:, 0]), np.degrees(points[:, 1])
-    tol = 1e-9
-    return bool(
-        np.all(t1 >= lim.theta1_deg[0] - tol)
-        and np.all(t1 <= lim.theta1_deg[1] + tol)
-        and np.all(t2 >= lim.theta2_deg[0] - tol)
-        and np.all(t2 <= lim.theta2_deg[1] + tol)
-    )
-
-
 def _candidates(
     robot: Robot,
     grid: Grid,
@@ -258,7 +258,7 @@ def _candidates(
         if "linear" in t.name.split(" = ") or t.project is None:
             continue
         mirrored = _reflect(t.trace, a, b)
-        if not _inside(robot, mirrored) or np.allclose(mirrored, t.trace, atol=1e-9):
+        if not inside(robot, mirrored) or np.allclose(mirrored, t.trace, atol=1e-9):
             continue
         name = " = ".join(f"{n} reflected" for n in t.name.split(" = "))
         p = t.project
@@ -388,6 +388,16 @@ def optimal_motion(
         if t.project is not None and as_planned.supply_j < energy.supply_j:
             trajectory, energy, chosen = t.project, as_planned, f"{t.name}, {AS_PLANNED}"
     timings["timing"] = (clock() - t0) * 1e3
+    t0 = clock()
+    if refine:  # the motion's path and timing refined together, from it (host.refine)
+        joint = refined_motion(
+            robot, trajectory, acceleration_limit=acceleration_limit, deadline_s=deadline, window_s=window
+        )
+        if joint is not None and joint.energy.supply_j < energy.supply_j:
+            trajectory, energy = joint.trajectory, joint.energy
+            chosen += JOINTLY
+            steps[0] += joint.newton_steps
+    timings["joint"] = (clock() - t0) * 1e3
     baseline = window_energy(robot, linear.project, window).supply_j
     candidates = tuple(_summary(robot, t, window, deadline) for t in traces)
     timings["total"] = (clock() - began) * 1e3
@@ -494,9 +504,10 @@ def _reshaped(
     *,
     refine: bool,
 ) -> _Trace:
-    """With ``refine``, ``best`` refined (its rounding, :func:`_refine`) and then bent where the
-    timing says it pays (:func:`_bend`); each new shape is timed coarsely and added to ``traces``.
-    Without, ``best`` itself (the times of the steps, 0, recorded all the same)."""
+    """With ``refine``, ``best`` refined (its rounding, :func:`host.shaping.wider_rounding`) and
+    then bent where the timing says it pays (:func:`host.shaping.bend`); each new shape is timed
+    coarsely and added to ``traces``. Without, ``best`` itself (the times of the steps, 0, recorded
+    all the same)."""
     t0 = clock()
     final = best
 
@@ -507,7 +518,11 @@ def _reshaped(
             return math.inf
 
     if refine and best is not linear:
-        refined = _refine(robot, best, acceleration_limit, screen)
+        refined = None
+        if best.path_deg is not None and best.screened is not None:
+            refined = wider_rounding(
+                robot, best.path_deg, best.screened.energy.supply_j, acceleration_limit, screen, ROUNDINGS
+            )
         if refined is not None:
             final = _Trace(
                 f"{best.name}, {ROUNDED_FOR}{refined[0]:.3g} rad/s²", best.path_deg, refined[1], None
@@ -517,7 +532,7 @@ def _reshaped(
     timings["refine"] = (clock() - t0) * 1e3
     t0 = clock()
     if refine and final.screened is not None:  # the path itself, bent where the timing says it pays
-        bent = _bend(robot, final.trace, final.screened.energy.supply_j, screen)
+        bent = bend(robot, final.trace, final.screened.energy.supply_j, screen, BEND_STEPS_DEG, BEND_BUDGET)
         if bent is not None:
             shaped = final.name + (" and " if ", " in final.name else ", ") + BENT
             final = _Trace(shaped, final.path_deg, bent, None)
@@ -621,72 +636,3 @@ def _summary(robot: Robot, t: _Trace, window: float, deadline: float) -> Candida
         t.timed.energy.supply_j if t.timed else None,
         t.note,
     )
-
-
-def _bend(
-    robot: Robot, trace: np.ndarray, record: float, screen: Callable[[np.ndarray], float]
-) -> np.ndarray | None:
-    """``trace`` (the chosen candidate's, (n, 2) rad) bent by smooth offsets that vanish at both
-    ends — ``Σ c_jk · sin(kπσ)`` on joint j, k = 1, 2, σ the trace's arc length from 0 to 1 — found
-    by a pattern search on the coarse timing's energy (``screen``) from ``record``, in steps of
-    :data:`BEND_STEPS_DEG`, at most :data:`BEND_BUDGET` timings: the grid's paths stop where their
-    graph does (an elbow that would pay to dip further than any grid path goes, issue 19); the
-    timing and the path are then refined together. Returns the best bent trace inside the joint
-    limits, or ``None`` if none spends less."""
-    steps = np.linalg.norm(np.diff(trace, axis=0), axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(steps)])
-    if arc[-1] <= 0:
-        return None
-    sigma = arc / arc[-1]
-    basis = [(j, np.sin(k * np.pi * sigma)) for j in (0, 1) for k in (1, 2)]
-    coeffs = np.zeros(len(basis))
-
-    def bent(c: np.ndarray) -> np.ndarray:
-        out = trace.copy()
-        for (j, shape), ck in zip(basis, c, strict=True):
-            out[:, j] += ck * shape
-        return out
-
-    best = record
-    spent = 0
-    for step in np.radians(BEND_STEPS_DEG):
-        moved = True
-        while moved and spent < BEND_BUDGET:
-            moved = False
-            for i in range(len(basis)):
-                for sign in (1.0, -1.0):
-                    trial = coeffs.copy()
-                    trial[i] += sign * step
-                    candidate = bent(trial)
-                    if not _inside(robot, candidate) or spent >= BEND_BUDGET:
-                        continue
-                    spent += 1
-                    energy = screen(candidate)
-                    if energy < best * (1 - 1e-4):  # beyond the coarse timing's noise
-                        best, coeffs, moved = energy, trial, True
-                        break
-    return None if not np.any(coeffs) else bent(coeffs)
-
-
-def _refine(
-    robot: Robot,
-    best: _Trace,
-    acceleration_limit: float,
-    screen: Callable[[np.ndarray], float],
-) -> tuple[float, np.ndarray] | None:
-    """The best candidate's grid path rounded more widely: its FIR-smoothed trace built for lower
-    accelerations than the limit (a wider first filter rounds the corners, lowers and broadens
-    their peaks), each timed coarsely; returns the rounding acceleration and trace that beat the
-    candidate, or ``None``."""
-    if best.path_deg is None or best.screened is None:
-        return None
-    vmax = robot.limits.velocity_rad_s
-    found: tuple[float, np.ndarray] | None = None
-    record = best.screened.energy.supply_j
-    for fraction in ROUNDINGS:
-        rounding = acceleration_limit * fraction
-        trace = from_path(np.radians(best.path_deg), velocity_limit=vmax, acceleration_limit=rounding).q
-        energy = screen(trace)
-        if energy < record:
-            record, found = energy, (rounding, trace)
-    return found
