@@ -494,13 +494,13 @@ class Rig:
         target_tick: int,
         position: tuple[float, float, float],
         velocity: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        torque: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
-        """Queue a setpoint directly (no link), converted exactly as the wire would carry it. The rig
-        holds what the reference has no room for (its queue is the endpoint's FIFO depth) and hands it
-        on as the reference takes setpoints (see :meth:`_feed`)."""
-        self._direct.append(
-            self._fixed(Setpoint(0, target_tick, position, velocity, (0.0, 0.0, 0.0)), target_tick)
-        )
+        """Queue a setpoint directly (no link), converted exactly as the wire would carry it: joint
+        positions (rad), velocities (rad/s) and the torques (N·m) added to the computed torque. The
+        rig holds what the reference has no room for (its queue is the endpoint's FIFO depth) and
+        hands it on as the reference takes setpoints (see :meth:`_feed`)."""
+        self._direct.append(self._fixed(Setpoint(0, target_tick, position, velocity, torque), target_tick))
 
     def digest(self) -> str:
         """SHA-256 of the integer log (tick, encoder counts, duties, torques) so far."""

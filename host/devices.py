@@ -24,7 +24,7 @@ from types import TracebackType
 from typing import Literal
 
 from host.errors import StreamError
-from host.streaming import PathSamples, move_to, stream
+from host.streaming import FeedForward, PathSamples, move_to, stream
 from host.trajectory import Trajectory
 from protocol.errors import ProtocolError
 from protocol.robot import Robot
@@ -65,9 +65,11 @@ class Controller(ABC):
         window_s: float,
         resistance_ohm: float,
         progress: Progress | None = None,
+        feed_forward: FeedForward | None = None,
     ) -> PathSamples:
-        """Stream ``trajectory`` (one setpoint per ``every`` samples), measure it over ``window_s``
-        from its start, and return everything it left behind. Raises :class:`StreamError`."""
+        """Stream ``trajectory`` (one setpoint per ``every`` samples, with ``feed_forward``'s torques:
+        :func:`host.streaming.stream`), measure it over ``window_s`` from its start, and return
+        everything it left behind. Raises :class:`StreamError`."""
 
     def close(self) -> None:  # noqa: B027 - a controller with nothing to release keeps this
         """Release the controller (idempotent)."""
@@ -125,6 +127,7 @@ class VirtualController(Controller):
         window_s: float,
         resistance_ohm: float,
         progress: Progress | None = None,
+        feed_forward: FeedForward | None = None,
     ) -> PathSamples:
         import math
 
@@ -169,6 +172,7 @@ class VirtualController(Controller):
                 every=every,
                 window_s=window_s,
                 progress=progress,
+                feed_forward=feed_forward,
             )
             self.device_s += clock()
             if rig.endpoint is not None:  # the controller's own event log, "tick N: …" lines
@@ -223,6 +227,7 @@ class LinkedController(Controller):
         window_s: float,
         resistance_ohm: float,
         progress: Progress | None = None,
+        feed_forward: FeedForward | None = None,
     ) -> PathSamples:
         client = self.client
         if client is None:
@@ -239,6 +244,7 @@ class LinkedController(Controller):
             window_s=window_s,
             lead_s=self.lead_s,
             progress=progress,
+            feed_forward=feed_forward,
         )
         first = moved.telemetry_tick[0] if moved is not None and len(moved.telemetry_tick) else None
         ticks = samples.telemetry_tick

@@ -22,6 +22,7 @@ reproduce`` and batch studies all call them; :mod:`host.api` puts the library de
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -31,7 +32,7 @@ import numpy as np
 
 from host.baselines import LINEAR, SLOWED, honest_baseline, slowed_line
 from host.devices import Controller
-from host.energy import WindowEnergy, check_motion, checked_from_path, window_energy
+from host.energy import WindowEnergy, check_motion, checked_from_path, friction, window_energy
 from host.errors import HostError, MotionInfeasibleError
 from host.grid import Grid
 from host.optimal import MOTION_METHODS, OPTIMAL, OptimalMotion, optimal_motion
@@ -493,6 +494,7 @@ class Experiment:
                     window_s=plan.window_of(motion),
                     resistance_ohm=plan.robot.actuator.resistance_ohm,
                     progress=report,
+                    feed_forward=functools.partial(friction, plan.robot),
                 )
             )
         return self.result()

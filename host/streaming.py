@@ -23,6 +23,7 @@ from protocol.messages import AnalyzerFlags, AnalyzerReading, JointInfo, Message
 from protocol.session import HostClient
 
 __all__ = [
+    "FeedForward",
     "PathSamples",
     "PathSummary",
     "StreamError",
@@ -32,6 +33,15 @@ __all__ = [
     "summarize",
     "tracking_bound",
 ]
+
+
+FeedForward = Callable[[np.ndarray], np.ndarray]
+"""The torques (N·m, shape ``(n, 2)``: θ1, θ2) each setpoint adds to the device's computed torque, of
+the joint velocities the setpoints carry (rad/s, ``(n, 2)``): what the device's model of the arm
+leaves out. ``armhost run`` feeds the joints' friction forward (:func:`host.energy.friction`): the
+firmware's computed torque has none, so without it the position loop took up friction by lagging,
+and a joint held through another's motion was partly carried by friction and the gearbox's band
+(the host's model up to 1.6% above the analyzer, issue 19)."""
 
 
 @dataclass
@@ -183,10 +193,12 @@ def stream(
     window_s: float | None = None,
     timeout_s: float = 60.0,
     progress: Callable[[float], None] | None = None,
+    feed_forward: FeedForward | None = None,
 ) -> PathSamples:
     """Stream ``trajectory`` (2 joints: θ1, θ2; θ0 held at 0) to a connected, enabled device.
 
-    ``every``: one setpoint per ``every`` trajectory samples (the device interpolates). The energy
+    ``every``: one setpoint per ``every`` trajectory samples (the device interpolates); each carries
+    the torque ``feed_forward`` gives for its velocities (none if ``None``). The energy
     window starts with the trajectory and lasts ``window_s`` (default: the trajectory plus
     :data:`HOLD_S` of holding), rounded up to whole analyzer updates; the arm holds at the end of the
     trajectory for the rest of it. Raises ``ValueError`` for a window shorter than the trajectory,
@@ -221,7 +233,7 @@ def stream(
         start, period = _window_start(readings, device_tick[0] + round(lead_s * rate), method)
         first = client.submitted
         applied_before = client.applied
-        _submit(client, trajectory, every, start, rate)
+        _submit(client, trajectory, every, start, rate, feed_forward)
         end = start + round(trajectory.duration_s * rate)
         window_end = start + _whole(max(round(window_s * rate), end - start), period)
         total = max(1, window_end - start)
@@ -296,18 +308,25 @@ def _window_start(readings: list[AnalyzerReading], earliest: int, method: str) -
     return readings[-1].tick + _whole(earliest - readings[-1].tick, period), period
 
 
-def _submit(client: HostClient, trajectory: Trajectory, every: int, start: int, rate: float) -> None:
+def _submit(
+    client: HostClient,
+    trajectory: Trajectory,
+    every: int,
+    start: int,
+    rate: float,
+    feed_forward: FeedForward | None,
+) -> None:
     """Submit one setpoint per ``every`` samples of ``trajectory`` (θ0 held at 0), its first at
-    device tick ``start``, at ``rate`` ticks per second."""
+    device tick ``start``, at ``rate`` ticks per second, with ``feed_forward``'s torques."""
     samples = trajectory.sample(every)
-    zero = (0.0, 0.0, 0.0)
+    torques = np.zeros_like(samples.qd) if feed_forward is None else np.asarray(feed_forward(samples.qd))
     for k in range(len(samples.t)):
-        q, qd = samples.q[k], samples.qd[k]
+        q, qd, tau = samples.q[k], samples.qd[k], torques[k]
         client.submit(
             start + round(samples.t[k] * rate),
             (0.0, float(q[0]), float(q[1])),
             (0.0, float(qd[0]), float(qd[1])),
-            zero,
+            (0.0, float(tau[0]), float(tau[1])),
         )
 
 

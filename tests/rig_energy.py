@@ -1,12 +1,14 @@
 """Measuring a trajectory's supply energy on the simulated rig, as ``armhost run`` does: setpoints
 streamed at 100 Hz (the firmware interpolates), the window starting on an analyzer update at the
-trajectory's first setpoint and lasting whole updates, the energy read from the power analyzer."""
+trajectory's first setpoint and lasting whole updates, each setpoint with the joints' friction fed
+forward (:func:`host.energy.friction`), the energy read from the power analyzer."""
 
 from __future__ import annotations
 
 import math
 
 from firmware_sim.rig import Rig, RigConfig
+from host.energy import friction
 from host.trajectory import Trajectory
 from protocol.robot import Robot
 
@@ -25,12 +27,14 @@ def measured_energy(
     start = rig.tick + (-(rig.tick + 1)) % update  # a reading completes at the end of this tick
     samples = trajectory.sample(max(1, round(trajectory.rate_hz / stream_rate_hz)))
     rate = rig.config.rate_hz
+    torques = friction(robot, samples.qd)
     for k in range(len(samples.t)):
-        q, qd = samples.q[k], samples.qd[k]
+        q, qd, tau = samples.q[k], samples.qd[k], torques[k]
         rig.command(
             start + round(samples.t[k] * rate),
             (0.0, float(q[0]), float(q[1])),
             (0.0, float(qd[0]), float(qd[1])),
+            (0.0, float(tau[0]), float(tau[1])),
         )
     end = start + round(window_s * rate)
     rig.run(end - rig.tick + 1)

@@ -115,18 +115,9 @@ RAISING = [
     ("exact", (0, 0), (90, 0)),
     ("linear", (0, 0), (45, 45)),
 ]
-_FRICTION_HOLDS_PART = pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "the model 1.05% above the rig: the computed-torque law has no friction, so the shoulder "
-        "trails its reference by the friction's share of its PD torque and comes to rest 0.027° "
-        "above the goal, where Coulomb friction and the gearbox law's band carry 1.6% of its "
-        "weight (with friction fed forward on the setpoints the model is 0.31% above it; before "
-        "the drive blended the gearbox law, a deadband's 0.3 mJ at the stop made up for it: +0.67%)"
-    ),
-)
 LOWERING = [
-    pytest.param("linear", (90, 0), (0, 0), marks=_FRICTION_HOLDS_PART),
+    ("linear", (90, 0), (0, 0)),  # 1.05% off before friction was fed forward (the shoulder came to
+    # rest 0.027° above its goal, where Coulomb friction and the gearbox's band carried 1.6% of it)
     ("linear", (30, -60), (120, 40)),
     ("equal-time", (135, 0), (20, -40)),
 ]
@@ -163,3 +154,13 @@ def test_an_acceleration_limit_beyond_the_motors_names_the_duty_and_the_largest_
     checked_from_path(robot, path, velocity_limit=2.1, acceleration_limit=largest)  # feasible at it
     with pytest.raises(MotionInfeasibleError):
         checked_from_path(robot, path, velocity_limit=2.1, acceleration_limit=largest * 1.02)
+
+
+def test_a_run_feeds_friction_forward_and_measures_what_its_model_predicts() -> None:
+    """The host's own stream (host.api.compare, as armhost run): the elbow flip's straight line holds
+    the shoulder still while the elbow swings through; before the setpoints carried the joints'
+    friction the position loop took it up by lagging, and the rig measured 1.6% below the model."""
+    from host import compare
+
+    (linear,) = compare((45, 90), (45, -90), "linear").energies
+    assert linear.measured.supply_j == pytest.approx(linear.predicted.supply_j, rel=0.005)

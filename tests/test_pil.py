@@ -273,7 +273,9 @@ class _ServedInProcess:
         self.client.connect()
         self.client.enable()
 
-    def run_path(self, trajectory, *, method, every, window_s, resistance_ohm, progress=None):  # type: ignore[no-untyped-def]
+    def run_path(  # type: ignore[no-untyped-def]
+        self, trajectory, *, method, every, window_s, resistance_ohm, progress=None, feed_forward=None
+    ):
         from host.streaming import move_to
         from host.streaming import stream as stream_path
 
@@ -282,7 +284,7 @@ class _ServedInProcess:
         move_to(self.client, start, velocity_limit=vmax, acceleration_limit=amax)
         return stream_path(
             self.client, trajectory, method=method, resistance_ohm=resistance_ohm, every=every,
-            window_s=window_s, lead_s=0.25, progress=progress,
+            window_s=window_s, lead_s=0.25, progress=progress, feed_forward=feed_forward,
         )  # fmt: skip
 
     def close(self) -> None:
