@@ -46,7 +46,7 @@ import numpy as np
 
 from host.baselines import LINEAR, SLOWED, slowed_line
 from host.devices import VirtualController
-from host.energy import COULOMB_SPEED, GEARBOX_SPEED, check_trajectory, window_energy
+from host.energy import COULOMB_SPEED, GEARBOX_SPEED, check_trajectory, friction, window_energy
 from host.errors import HostError
 from host.experiment import Experiment, plan_comparison
 from host.grid import Grid
@@ -297,9 +297,10 @@ def bench_move(
     model_j, reference, from_name = best
     if cache is not None:
         cache[key] = {"q": reference.q.tolist(), "from": from_name, "solve_s": solve_s}
+    # the joints' friction fed forward, as the default's Experiment feeds it
     samples = controller.run_path(
         reference, method="reference", every=round(reference.rate_hz / STREAM_RATE), window_s=window,
-        resistance_ohm=robot.actuator.resistance_ohm,
+        resistance_ohm=robot.actuator.resistance_ohm, feed_forward=lambda qd: friction(robot, qd),
     )  # fmt: skip
     ref = summarize(samples)
     ref_predicted = window_energy(robot, reference, window).supply_j
