@@ -63,7 +63,7 @@ ROUNDING = 0.75  # candidates are rounded by from_path for this fraction of the 
 ROUNDINGS = (1.0, 0.55)  # the refinement's other roundings
 BENT = "bent"  # in ``chosen``: the path bent by a pattern search (:func:`host.shaping.bend`)
 BEND_STEPS_DEG = (24.0, 8.0, 3.0)  # the pattern search's steps of each offset's amplitude
-BEND_BUDGET = 40  # coarse timings the bending may spend
+BEND_BUDGET = 28  # coarse timings the bending may spend (the joint refinement polishes after it)
 JOINTLY = "; refined jointly"  # in ``chosen``: path and timing then refined together (host.refine)
 
 

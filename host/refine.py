@@ -47,6 +47,7 @@ from protocol.robot import Robot
 __all__ = ["KNOT_S", "Refined", "refined_motion"]
 
 KNOT_S = 0.025  # the spline's knot spacing, about (s)
+MAX_SEGMENTS = 80  # and wider on a long motion (the Newton steps cost in proportion)
 # the barrier's stages: its parameter t (per joule), and the torque (N·m) and speed (rad/s) over
 # which the gearbox's switch and Coulomb friction's sign are smoothed for the solver, narrowing
 # from stage to stage (a wide smoothing lets Newton's method move far; the last is near the model)
@@ -55,7 +56,7 @@ GEARBOX_WIDTH_NM, GEARBOX_SPEED_RAD_S = STAGES[0][1:]
 BACK_SOFTNESS = 0.05  # the smooth max(0, ·) of the back-driven share
 PENALTY_J = 1e4  # J per (excess over a limit, relative to the limit)², for the soft constraints
 RESERVE = 2e-3  # fraction of the velocity, acceleration, duty and current limits kept back
-STAGE_STEPS = 20  # Newton steps at most in each stage
+STAGE_STEPS = 25  # Newton steps at most in each stage
 DECREMENT_J = 1e-6  # a stage ends once its Newton decrement is within this
 SHIFT_FROM = 1e-6  # the least shift of a Hessian that is not positive definite, of the energy's scale
 EXTRAPOLATE = 8.0  # the line search goes on up to this multiple of a Newton step where it pays
@@ -528,7 +529,7 @@ def refined_motion(
     duration = min(start.duration_s, math.floor(round(deadline_s * rate, 6)) / rate) - 2 / rate
     if duration <= 0:
         return None
-    segments = max(12, math.ceil(duration / KNOT_S))
+    segments = min(MAX_SEGMENTS, max(12, math.ceil(duration / KNOT_S)))
     p0, p1 = start.q[0], start.q[-1]
     spline = _Spline(segments, duration / segments, p0, p1)
     moving = start.q[1:-1]
