@@ -235,6 +235,21 @@ def test_the_rig_measures_what_the_model_predicts(
     assert m.energy.supply_j == pytest.approx(measured_energy(robot, m.trajectory, m.window_s), rel=0.01)
 
 
+@pytest.mark.parametrize(("deadline", "most_j"), [(None, 0.2729), (2.264, 0.3395)])
+def test_issue_19s_move_on_the_rig_within_its_done_when(
+    robot: Robot, grid_1deg: Grid, costs: np.ndarray, deadline: float | None, most_j: float
+) -> None:
+    """(20°, −120°) → (160°, 30°), whose best path dips the elbow further than any grid path: issue
+    19 asks at most 0.2729 J by its default deadline and 0.3395 J by 2.264 s on the rig (its
+    reference optimum's energy plus half a point of the straight line's; the reference itself is
+    bench/bench_reference.py's, 0.2722 and 0.3337 J on this rig), which path and timing refined
+    together reach and the grid's paths timed optimally did not (0.2757 J)."""
+    kw = {} if deadline is None else {"deadline_s": deadline}
+    m = motion(robot, grid_1deg, costs, (20, -120), (160, 30), **kw)
+    assert m.chosen.endswith("refined jointly")
+    assert measured_energy(robot, m.trajectory, m.window_s) <= most_j
+
+
 def test_an_arm_too_heavy_for_its_motors_is_refused_with_the_figure(robot: Robot, grid_1deg: Grid) -> None:
     heavy = dataclasses.replace(robot, m1=0.15, m2=0.15)
     with pytest.raises(
