@@ -390,13 +390,9 @@ def optimal_motion(
     timings["timing"] = (clock() - t0) * 1e3
     t0 = clock()
     if refine:  # the motion's path and timing refined together, from it (host.refine)
-        joint = refined_motion(
-            robot, trajectory, acceleration_limit=acceleration_limit, deadline_s=deadline, window_s=window
+        trajectory, energy, chosen = _jointly(
+            robot, trajectory, energy, chosen, acceleration_limit, window, steps
         )
-        if joint is not None and joint.energy.supply_j < energy.supply_j:
-            trajectory, energy = joint.trajectory, joint.energy
-            chosen += JOINTLY
-            steps[0] += joint.newton_steps
     timings["joint"] = (clock() - t0) * 1e3
     baseline = window_energy(robot, linear.project, window).supply_j
     candidates = tuple(_summary(robot, t, window, deadline) for t in traces)
@@ -414,6 +410,26 @@ def optimal_motion(
         steps[0],
         slowed_j,
     )
+
+
+def _jointly(
+    robot: Robot, trajectory: Trajectory, energy: WindowEnergy, chosen: str, acceleration_limit: float,
+    window: float, steps: list[int],
+) -> tuple[Trajectory, WindowEnergy, str]:  # fmt: skip
+    """``trajectory`` (costing ``energy``) refined in path and timing together
+    (:func:`host.refine.refined_motion`), arriving when it does, if that spends less; its Newton
+    steps added to ``steps[0]``."""
+    joint = refined_motion(
+        robot,
+        trajectory,
+        acceleration_limit=acceleration_limit,
+        deadline_s=trajectory.duration_s,
+        window_s=window,
+    )
+    if joint is None or joint.energy.supply_j >= energy.supply_j:
+        return trajectory, energy, chosen
+    steps[0] += joint.newton_steps
+    return joint.trajectory, joint.energy, chosen + JOINTLY
 
 
 Timed = Callable[[np.ndarray, int, int], TimeScaling]  # a trace timed at so many stations and rounds
