@@ -58,6 +58,10 @@ PENALTY_J = 1e4  # J per (excess over a limit, relative to the limit)², for the
 RESERVE = 2e-3  # fraction of the velocity, acceleration, duty and current limits kept back
 STAGE_STEPS = 25  # Newton steps at most in each stage
 DECREMENT_J = 1e-6  # a stage ends once its Newton decrement is within this
+# the factor between the shifts tried: 1.5-2 find the least shift more closely and converge further
+# from a far start (an elbow-first start on bench move #10: 0.2262 J in 75 steps against 0.2311),
+# but cost more factorisations and, from the default's own start, gain nothing overall (measured)
+SHIFT_STEP = 10.0
 SHIFT_FROM = 1e-6  # the least shift of a Hessian that is not positive definite, of the energy's scale
 EXTRAPOLATE = 8.0  # the line search goes on up to this multiple of a Newton step where it pays
 _GAUSS_U = (0.5 - math.sqrt(3) / 6, 0.5 + math.sqrt(3) / 6)
@@ -430,12 +434,12 @@ def _solve_positive(
     full[:n, :n] = h
     rhs_full = np.zeros(nb * block)
     rhs_full[:n] = rhs
-    shift = 0.0 if last[0] <= SHIFT_FROM * scale else last[0] / 10
+    shift = 0.0 if last[0] <= SHIFT_FROM * scale else last[0] / SHIFT_STEP
     while True:
         factor = _block_cholesky(full + shift * np.eye(nb * block), block)
         if factor is not None:
             break
-        shift = SHIFT_FROM * scale if shift == 0.0 else 10 * shift
+        shift = SHIFT_FROM * scale if shift == 0.0 else SHIFT_STEP * shift
     last[0] = shift
     diag, below = factor
     z: list[np.ndarray] = []
