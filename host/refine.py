@@ -1,33 +1,41 @@
 """Path and timing refined together: the joint trajectory as one problem, warm-started from a motion.
 
-:func:`host.optimal.optimal_motion` finds its motion on a path a grid planner drew, timed
-optimally along it (:mod:`host.timing`): the timing is optimal, the path is not (the grid's paths
-stop where their graph does; issue 19's move pays to dip the elbow further than any of them). This
-module drops the path: it optimises the joint trajectory ``q(t)`` itself over ``[0, D]`` (D the
-deadline less the two still samples that bring the motion to rest), as one problem over path and
-timing together, warm-started from the best motion found so far:
+:func:`host.optimal.optimal_motion` finds its motion on a path a grid planner drew (then rounded
+and bent, :mod:`host.shaping`), timed optimally along it (:mod:`host.timing`): the timing is
+optimal, the path is not (the grid's paths stop where their graph does; issue 19's move pays to dip
+the elbow further than any of them). This module drops the path: it optimises the joint trajectory
+``q(t)`` itself over ``[0, D]`` (D the motion's own duration less the two still samples that bring
+it to rest: its timing chose when to arrive, within the deadline), as one problem over path and
+timing together, warm-started from that motion (least squares on its samples):
 
-- ``q(t)`` is a uniform cubic B-spline of each joint, knots every ~25 ms, clamped at both ends
-  (three equal control points at each: position, velocity and acceleration fixed, rest to rest);
-  the unknowns are the other control points, so the problem has no equality constraints, and the
-  velocity, acceleration and joint limits are linear in them;
+- ``q(t)`` is a uniform cubic B-spline of each joint, knots every ~25 ms (at most
+  :data:`MAX_SEGMENTS` intervals), clamped at both ends (``c_0 = c_2 = 3·q_0 − 2·c_1``: position
+  fixed, velocity zero, the acceleration free); the unknowns are the other control points, so the
+  problem has no equality constraints, and the velocity, acceleration and joint limits are linear
+  in them;
 - the objective is the supply energy of the motion, ``∫ Σ V·i dt`` (the board's draw and the hold
   at the goal are the same for every motion over the window), by two-point Gauss quadrature on
-  every knot interval; the model is the host's (:func:`host.energy.joint_torques`), its kinks
-  smoothed for Newton's method: the gearbox law's switch (η driving, 1/η back-driven) on the
-  sign of ``tanh(τ/δ)·ω`` over :data:`GEARBOX_WIDTH_NM` and :data:`GEARBOX_SPEED_RAD_S`, Coulomb
-  friction over :data:`COULOMB_SPEED_RAD_S`;
+  every knot interval; the model is the host's (:mod:`host.energy`: the arm's terms of
+  :mod:`protocol.arm`, friction, the gearbox law, the winding), its kinks smoothed for Newton's
+  method: the gearbox law's switch (η driving, 1/η back-driven) on the sign of ``tanh(τ/δ)·ω`` and
+  Coulomb friction's sign, over widths that narrow over the barrier's :data:`STAGES` (wide, the
+  iterates can move far; the last near the model);
 - velocity, acceleration, duty and current limits are imposed at each interval's knot and Gauss
-  points, the joint limits at the knots, by a log barrier (Boyd & Vandenberghe, *Convex
-  Optimization*, §11.3); Newton's method on each barrier stage, the Hessian of the power at each
-  point by central differences in its six arguments (q, q̇, q̈), chained to the control points
-  (each point depends on four per joint: the Hessian is banded), made positive definite where the
-  problem is not convex there; the constraints' curvature is left out (Gauss–Newton on the
-  barrier).
+  points and at the end, the velocity between them by the spline's hull (its derivative's control
+  points), the joint limits at the knots; by a log barrier (Boyd & Vandenberghe, *Convex
+  Optimization*, §11.3) where the warm start is strictly inside, by a quadratic penalty where its
+  fit is not (a motion at its limits, fitted, overshoots them a little), the constraints' own
+  curvature left out (Gauss–Newton);
+- Newton's method on each stage: the torques' gradient and Hessian in (q, q̇, q̈) analytic, the
+  drive's in (τ, ω) by central differences, chained to the control points (each point depends on
+  four per joint: the Hessian is block-tridiagonal, solved by a block Cholesky factorisation),
+  shifted by a multiple of the identity measured against the energy's own curvature where it is
+  not positive definite; a backtracking line search that goes on past a full step where that pays.
 
-The result is sampled at the trajectory's rate; :func:`refined_motion` returns it only if its
-limits hold on the samples (velocity, acceleration, duty, current, joints) and the exact model
-(:func:`host.energy.window_energy`) prices it below the motion it started from.
+The solver takes a fixed count of Newton steps at most (no time budget: the same inputs give the
+same motion). The result is sampled at the trajectory's rate; :func:`refined_motion` returns it
+only if its limits hold on the samples (velocity, acceleration, duty, current, joints) and the
+exact model (:func:`host.energy.window_energy`) prices it below the motion it started from.
 """
 
 from __future__ import annotations
