@@ -71,6 +71,9 @@ DECREMENT_J = 1e-6  # a stage ends once its Newton decrement is within this
 # but cost more factorisations and, from the default's own start, gain nothing overall (measured)
 SHIFT_STEP = 10.0
 SHIFT_FROM = 1e-6  # the least shift of a Hessian that is not positive definite, of the energy's scale
+# at most this many unknowns (a spline of ~20 intervals, the sequenced start's screen in
+# host.optimal): one dense factorisation, cheaper than the block loop's Python at that size
+DENSE_UNKNOWNS = 40
 EXTRAPOLATE = 8.0  # the line search goes on up to this multiple of a Newton step where it pays
 _GAUSS_U = (0.5 - math.sqrt(3) / 6, 0.5 + math.sqrt(3) / 6)
 _GAUSS_W = (0.5, 0.5)
@@ -218,6 +221,20 @@ class _Model:
         self.d = g1  # G1 = d·cos θ1 + e·cos(θ1 + θ2), G2 = e·cos(θ1 + θ2)
         self.e = planar_gravity(p, 0.0, 1.0)[1]
 
+    def torque(self, x: np.ndarray) -> np.ndarray:
+        """τ (n, 2) at the points alone (what the merit needs: :meth:`torques` gives the same τ)."""
+        q1, q2, v1, v2, a1, a2 = x.T
+        c2 = np.cos(q2)
+        c1, c12 = np.cos(q1), np.cos(q1 + q2)
+        b, d, e = self.b, self.d, self.e
+        m11, m12, h = self.m11 + 2 * b * c2, self.m12 + b * c2, self.h * np.sin(q2)
+        fr = self.viscous * x[:, 2:4] + self.coulomb * np.tanh(x[:, 2:4] / self.speed)
+        cor1 = 2 * v1 * v2 + v2 * v2
+        tau = np.empty((len(x), 2))
+        tau[:, 0] = m11 * a1 + m12 * a2 - h * cor1 + d * c1 + e * c12 + fr[:, 0]
+        tau[:, 1] = m12 * a1 + self.m22 * a2 + h * v1 * v1 + e * c12 + fr[:, 1]
+        return tau
+
     def torques(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """τ (n, 2) at the points, its gradient in x (n, 2, 6) and Hessian (n, 2, 6, 6)."""
         q1, q2, v1, v2, a1, a2 = x.T
@@ -225,16 +242,14 @@ class _Model:
         c1, s1 = np.cos(q1), np.sin(q1)
         c12, s12 = np.cos(q1 + q2), np.sin(q1 + q2)
         b, hh, d, e = self.b, self.h, self.d, self.e
-        m11, m12, h = self.m11 + 2 * b * c2, self.m12 + b * c2, hh * s2
+        m12, h = self.m12 + b * c2, hh * s2
+        m11 = self.m11 + 2 * b * c2
         th = np.tanh(x[:, 2:4] / self.speed)
-        fr = self.viscous * x[:, 2:4] + self.coulomb * th
         dfr = self.viscous + self.coulomb * (1 - th * th) / self.speed
         ddfr = -2 * self.coulomb * th * (1 - th * th) / self.speed**2
         cor1 = 2 * v1 * v2 + v2 * v2
         n = len(x)
-        tau = np.empty((n, 2))
-        tau[:, 0] = m11 * a1 + m12 * a2 - h * cor1 + d * c1 + e * c12 + fr[:, 0]
-        tau[:, 1] = m12 * a1 + self.m22 * a2 + h * v1 * v1 + e * c12 + fr[:, 1]
+        tau = self.torque(x)
         grad = np.zeros((n, 2, 6))
         grad[:, 0] = np.column_stack([
             -d * s1 - e * s12, -2 * b * s2 * a1 - b * s2 * a2 - hh * c2 * cor1 - e * s12,
@@ -278,7 +293,7 @@ class _Model:
 
     def values(self, x: np.ndarray) -> np.ndarray:
         """(n, 5): power (W, without the board's draw), duty of each joint, current of each (A)."""
-        tau = self.torques(x)[0]
+        tau = self.torque(x)
         v = x[:, 2:4]
         power, current = self._drive(tau, v)
         out = np.empty((len(x), 5))
@@ -342,6 +357,9 @@ class _Problem:
     hard: np.ndarray  # (P, 20): barred
     shift: list[float] = dataclasses.field(default_factory=lambda: [0.0])  # the Hessian's last shift
     seen: tuple[np.ndarray | None, np.ndarray | None] = (None, None)  # the last merit's y and g
+    # the last merit's y, its (t, smoothing) and its value: the line search starts where the last
+    # one ended (the same arrays), until a constraint is hardened or the stage changes
+    valued: tuple[np.ndarray | None, tuple[float, float, float], float] = (None, (0.0, 0.0, 0.0), 0.0)
 
     def constraints(self, x: np.ndarray, values: np.ndarray) -> np.ndarray:
         quantities = np.concatenate([x, values[:, 1:5]], axis=1)  # (P, 10)
@@ -360,16 +378,22 @@ class _Problem:
         return out
 
     def merit(self, y: np.ndarray, t: float) -> float:
+        key = (t, self.model.width_nm, self.model.speed)
+        if self.valued[0] is y and self.valued[1] == key:
+            return self.valued[2]
         x = self.spline.states(y)
         values = self._values(x)
         g = self.constraints(x, values)
         self.seen = (y, g)
         slack = np.where(self.hard, self.limits - g, 1.0)
         if not np.all(slack > 0):
-            return math.inf
-        excess = self._scaled_excess(g)
-        penalty = PENALTY_J * float(np.sum(excess * excess))
-        return float(t * (self.spline.quad @ values[:, 0] + penalty) - np.sum(np.log(slack)))
+            value = math.inf
+        else:
+            excess = self._scaled_excess(g)
+            penalty = PENALTY_J * float(np.sum(excess * excess))
+            value = float(t * (self.spline.quad @ values[:, 0] + penalty) - np.sum(np.log(slack)))
+        self.valued = (y, key, value)
+        return value
 
     def harden(self, y: np.ndarray) -> None:
         """Every soft constraint ``y`` keeps strictly barred from now on: the barrier holds it."""
@@ -381,8 +405,10 @@ class _Problem:
             x = self.spline.states(y)
             g = self.constraints(x, self._values(x))
         inside = self.soft & (g < self.limits - _room(self.limits))
-        self.soft = self.soft & ~inside
-        self.hard = self.hard | inside
+        if inside.any():
+            self.soft = self.soft & ~inside
+            self.hard = self.hard | inside
+            self.valued = (None, (0.0, 0.0, 0.0), 0.0)
 
     def energy(self, y: np.ndarray) -> float:
         return float(self.spline.quad @ self._values(self.spline.states(y))[:, 0])
@@ -437,6 +463,8 @@ def _solve_positive(
     Cholesky factorisation (LAPACK's threads contend on a shared machine over the whole matrix,
     and the band is narrow)."""
     n = len(h)
+    if n <= DENSE_UNKNOWNS:
+        return _solve_dense(h, rhs, last, scale)
     nb = -(-n // block)
     full = np.eye(nb * block)
     full[:n, :n] = h
@@ -461,6 +489,21 @@ def _solve_positive(
         r = z[i] if i == nb - 1 else z[i] - below[i].T @ x[i + 1]
         x[i] = np.linalg.solve(diag[i].T, r)
     return np.concatenate(x)[:n]
+
+
+def _solve_dense(h: np.ndarray, rhs: np.ndarray, last: list[float], scale: float) -> np.ndarray:
+    """:func:`_solve_positive` for a small ``h`` (a coarse spline's): one Cholesky factorisation of
+    the whole, shifted as that shifts it."""
+    eye = np.eye(len(h))
+    shift = 0.0 if last[0] <= SHIFT_FROM * scale else last[0] / SHIFT_STEP
+    while True:
+        try:
+            low = np.linalg.cholesky(h + shift * eye)
+            break
+        except np.linalg.LinAlgError:
+            shift = SHIFT_FROM * scale if shift == 0.0 else SHIFT_STEP * shift
+    last[0] = shift
+    return np.asarray(np.linalg.solve(low.T, np.linalg.solve(low, rhs)))
 
 
 def _block_cholesky(h: np.ndarray, block: int) -> tuple[list[np.ndarray], list[np.ndarray]] | None:
@@ -527,21 +570,27 @@ def refined_motion(
     acceleration_limit: float,
     deadline_s: float,
     window_s: float,
+    segments: int | None = None,
+    stages: tuple[tuple[float, float, float], ...] = STAGES,
+    stage_steps: int = STAGE_STEPS,
 ) -> Refined | None:
     """``start`` (a motion arriving by ``deadline_s``) refined in path and timing together for the
     least supply energy over ``window_s`` under the velocity limit, ``acceleration_limit``, the
     duty and current limits and the joint limits, arriving by the deadline; ``None`` if the
     refinement does not find a motion the exact model prices below ``start``, or one whose samples
     keep every limit.
-    The solver takes at most :data:`STAGE_STEPS` Newton steps in each of its :data:`STAGES` (a
-    count, not a time: the same inputs give the same motion however loaded the machine)."""
+    The spline has ``segments`` intervals (default: knots every :data:`KNOT_S`, at most
+    :data:`MAX_SEGMENTS`); the solver takes at most ``stage_steps`` Newton steps in each of its
+    ``stages`` (a count, not a time: the same inputs give the same motion however loaded the
+    machine)."""
     rate = start.rate_hz
     # the motion arrives when ``start`` does (its timing chose when, within the deadline): its two
     # still samples, and the moving part between them
     duration = min(start.duration_s, math.floor(round(deadline_s * rate, 6)) / rate) - 2 / rate
     if duration <= 0:
         return None
-    segments = min(MAX_SEGMENTS, max(12, math.ceil(duration / KNOT_S)))
+    if segments is None:
+        segments = min(MAX_SEGMENTS, max(12, math.ceil(duration / KNOT_S)))
     p0, p1 = start.q[0], start.q[-1]
     spline = _Spline(segments, duration / segments, p0, p1)
     moving = start.q[1:-1]
@@ -550,7 +599,7 @@ def refined_motion(
     q_fit = np.column_stack([np.interp(t_fit, t, moving[:, j], right=p1[j]) for j in range(2)])
     y = spline.fit(t_fit, q_fit)
     problem = _problem(robot, spline, y, acceleration_limit)
-    y, steps = _barrier(problem, y)
+    y, steps = _barrier(problem, y, stages, stage_steps)
     try:
         traj = from_positions(
             spline.sample(y, rate), rate_hz=rate, velocity_limit=start.velocity_limit,
@@ -603,14 +652,16 @@ def _line_search(
     return moved
 
 
-def _barrier(problem: _Problem, y: np.ndarray) -> tuple[np.ndarray, int]:
-    """The barrier method from ``y`` over :data:`STAGES`, at most
-    :data:`STAGE_STEPS` Newton steps in each stage, each stage stopping once its Newton decrement is
-    within :data:`DECREMENT_J`; returns the last iterate and the Newton steps."""
+def _barrier(
+    problem: _Problem, y: np.ndarray, stages: tuple[tuple[float, float, float], ...], stage_steps: int
+) -> tuple[np.ndarray, int]:
+    """The barrier method from ``y`` over ``stages``, at most ``stage_steps`` Newton steps in each
+    stage, each stage stopping once its Newton decrement is within :data:`DECREMENT_J`; returns the
+    last iterate and the Newton steps."""
     steps = 0
-    for t, width, speed in STAGES:
+    for t, width, speed in stages:
         problem.model.width_nm, problem.model.speed = width, speed
-        for _ in range(STAGE_STEPS):
+        for _ in range(stage_steps):
             step, decrement = problem.newton(y, t)
             steps += 1
             if decrement / 2 <= DECREMENT_J * t:
