@@ -19,7 +19,9 @@ a window shared by every motion compared (the deadline plus the hold, in whole a
 4. refines the motion so found in path and timing together, as one problem on the joint
    trajectory warm-started from it (:mod:`host.refine`: the grid's paths stop where their graph
    does, and a timing along a fixed path cannot move it), kept only if the exact model prices it
-   lower and its samples keep every limit;
+   lower and its samples keep every limit; and from a second start no grid path gives, the joints
+   in sequence (:func:`host.shaping.sequenced`: the one that travels further moving throughout,
+   the other in the second half), refined on a coarse spline, kept where it spends less still;
 5. never returns a motion the model predicts to cost more than the optimally timed straight line,
    nor than the straight line slowed uniformly to the deadline (:mod:`host.baselines`).
 """
@@ -42,7 +44,7 @@ from host.errors import MotionInfeasibleError, PlanningError, TrajectoryError
 from host.grid import Grid
 from host.planning import METHODS, plan
 from host.refine import refined_motion
-from host.shaping import bend, inside, wider_rounding
+from host.shaping import bend, inside, sequenced, wider_rounding
 from host.timing import SmoothPath, TimeScaling, optimal_timing
 from host.trajectory import Trajectory, from_path
 from host.window import window_for
@@ -65,6 +67,16 @@ BENT = "bent"  # in ``chosen``: the path bent by a pattern search (:func:`host.s
 BEND_STEPS_DEG = (24.0, 8.0, 3.0)  # the pattern search's steps of each offset's amplitude
 BEND_BUDGET = 28  # coarse timings the bending may spend (the joint refinement polishes after it)
 JOINTLY = "; refined jointly"  # in ``chosen``: path and timing then refined together (host.refine)
+SEQUENCED = "the joints in sequence"  # in ``chosen``: the joint refinement's second start won
+# the second start's refinement (host.shaping.sequenced): a screen on a coarse spline, this many
+# intervals and Newton steps a stage (bench move #10: 0.2197 J in the model, against 0.2322 from
+# the grid's motion; 16 intervals or 20 steps stop in the grid's basin, 0.2316 J; measured)
+_SEQUENCED_TEXT = (
+    "the joints in sequence (the one that travels further moving throughout, the other waiting half "
+    "the motion and then moving), a start no grid path gives"
+)
+SEQUENCE_SEGMENTS = 20
+SEQUENCE_STEPS = 25
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -134,10 +146,12 @@ class OptimalMotion:
         if self.holds_still:
             return "none: start and goal are the same pose"
         if self.chosen.endswith(JOINTLY):
+            unrefined = self.chosen.removesuffix(JOINTLY)
             return (
-                dataclasses.replace(self, chosen=self.chosen.removesuffix(JOINTLY)).chosen_text
-                + "; then path and timing refined together as one problem, from that motion"
-            )
+                _SEQUENCED_TEXT
+                if unrefined == SEQUENCED
+                else dataclasses.replace(self, chosen=unrefined).chosen_text
+            ) + "; then path and timing refined together as one problem, from that motion"
         names, _, shaped = self.chosen.partition(", ")
         if shaped == BENT or shaped.endswith(" and " + BENT):
             unbent = names + ("" if shaped == BENT else ", " + shaped.removesuffix(" and " + BENT))
@@ -391,7 +405,7 @@ def optimal_motion(
     t0 = clock()
     if refine:  # the motion's path and timing refined together, from it (host.refine)
         trajectory, energy, chosen = _jointly(
-            robot, trajectory, energy, chosen, acceleration_limit, window, steps
+            robot, trajectory, energy, chosen, acceleration_limit, deadline, window, steps
         )
     timings["joint"] = (clock() - t0) * 1e3
     baseline = window_energy(robot, linear.project, window).supply_j
@@ -414,11 +428,14 @@ def optimal_motion(
 
 def _jointly(
     robot: Robot, trajectory: Trajectory, energy: WindowEnergy, chosen: str, acceleration_limit: float,
-    window: float, steps: list[int],
+    deadline: float, window: float, steps: list[int],
 ) -> tuple[Trajectory, WindowEnergy, str]:  # fmt: skip
     """``trajectory`` (costing ``energy``) refined in path and timing together
-    (:func:`host.refine.refined_motion`), arriving when it does, if that spends less; its Newton
-    steps added to ``steps[0]``."""
+    (:func:`host.refine.refined_motion`), arriving when it does, if that spends less; then the
+    joints in sequence (:func:`host.shaping.sequenced`, arriving by ``deadline``), refined so on a
+    coarse spline, where that spends less still (the grid's paths all move both joints at once, and
+    the refinement stays in their basin: bench move #10); the Newton steps added to ``steps[0]``."""
+    best = (trajectory, energy, chosen)
     joint = refined_motion(
         robot,
         trajectory,
@@ -426,10 +443,22 @@ def _jointly(
         deadline_s=trajectory.duration_s,
         window_s=window,
     )
-    if joint is None or joint.energy.supply_j >= energy.supply_j:
-        return trajectory, energy, chosen
-    steps[0] += joint.newton_steps
-    return joint.trajectory, joint.energy, chosen + JOINTLY
+    taken = 0  # the Newton steps of the refinement whose motion is kept
+    if joint is not None and joint.energy.supply_j < energy.supply_j:
+        best, taken = (joint.trajectory, joint.energy, chosen + JOINTLY), joint.newton_steps
+    start = sequenced(
+        robot, trajectory.q[0], trajectory.q[-1], deadline, trajectory.rate_hz, acceleration_limit
+    )
+    second = None
+    if start is not None:
+        second = refined_motion(
+            robot, start, acceleration_limit=acceleration_limit, deadline_s=deadline, window_s=window,
+            segments=SEQUENCE_SEGMENTS, stage_steps=SEQUENCE_STEPS,
+        )  # fmt: skip
+    if second is not None and second.energy.supply_j < best[1].supply_j:
+        best, taken = (second.trajectory, second.energy, SEQUENCED + JOINTLY), second.newton_steps
+    steps[0] += taken
+    return best
 
 
 Timed = Callable[[np.ndarray, int, int], TimeScaling]  # a trace timed at so many stations and rounds

@@ -1,6 +1,7 @@
 """A candidate path reshaped before its timing is refined: its corners rounded wider
 (:func:`wider_rounding`), its shape bent by a pattern search on the timing's energy (:func:`bend`),
-for :func:`host.optimal.optimal_motion`."""
+for :func:`host.optimal.optimal_motion`; and a motion no grid path gives, the joints in sequence
+(:func:`sequenced`), a second start for the joint refinement."""
 
 from __future__ import annotations
 
@@ -8,10 +9,13 @@ from collections.abc import Callable
 
 import numpy as np
 
-from host.trajectory import from_path
+from host.errors import TrajectoryError
+from host.trajectory import Trajectory, from_path, from_positions
 from protocol.robot import Robot
 
-__all__ = ["bend", "inside", "wider_rounding"]
+__all__ = ["SEQUENCE_ACCELERATION", "bend", "inside", "sequenced", "wider_rounding"]
+
+SEQUENCE_ACCELERATION = 0.9  # of the limit: each joint's ramps in :func:`sequenced`
 
 
 def inside(robot: Robot, points: np.ndarray) -> bool:
@@ -98,3 +102,53 @@ def wider_rounding(
         if energy < record:
             record, found = energy, (rounding, trace)
     return found
+
+
+def _trapezoid(distance: float, duration_s: float, acceleration: float, n: int) -> np.ndarray:
+    """Positions at ``n`` samples over ``[0, duration_s]`` of a rest-to-rest move of ``distance``
+    (rad) whose speed ramps at ``acceleration`` (raised to what a triangle needs, if more) up to
+    the least peak that covers it."""
+    a = max(acceleration, 4 * abs(distance) / duration_s**2)
+    peak = (a * duration_s - np.sqrt(max(a * a * duration_s**2 - 4 * a * abs(distance), 0.0))) / 2
+    ramp = peak / a
+    t = np.linspace(0.0, duration_s, n)
+    up, down = np.minimum(t, ramp), np.maximum(t - (duration_s - ramp), 0.0)
+    cruise = np.clip(t, ramp, duration_s - ramp) - ramp
+    covered = a * up**2 / 2 + peak * (cruise + down) - a * down**2 / 2
+    if covered[-1] <= 0:
+        return np.zeros(n)
+    return np.asarray(np.sign(distance) * covered * abs(distance) / covered[-1])
+
+
+def sequenced(
+    robot: Robot,
+    start: np.ndarray,
+    goal: np.ndarray,
+    duration_s: float,
+    rate_hz: float,
+    acceleration_limit: float,
+) -> Trajectory | None:
+    """The joints in sequence, from ``start`` to ``goal`` (rad) in ``duration_s``: the joint that
+    travels further moves throughout (its speed ramping at :data:`SEQUENCE_ACCELERATION` of the
+    limit), the other rests for the first half and moves in the second. No grid path is shaped so
+    (an elbow that folds while the shoulder holds, then the shoulder lowering: bench move #10's
+    optimum, where every grid path moves the shoulder first), and a timing along a path cannot
+    make one joint wait; it is a start for the joint refinement. ``None`` where a joint would
+    break the velocity or acceleration limit so."""
+    n = round(duration_s * rate_hz) - 1  # the moving samples; one still sample either end
+    if n < 8:
+        return None
+    travel = goal - start
+    first = int(np.argmax(np.abs(travel)))
+    a = SEQUENCE_ACCELERATION * acceleration_limit
+    q = np.tile(start, (n, 1))
+    q[:, first] += _trapezoid(travel[first], (n - 1) / rate_hz, a, n)
+    late = n // 2
+    q[late:, 1 - first] += _trapezoid(travel[1 - first], (n - late - 1) / rate_hz, a, n - late)
+    try:
+        return from_positions(
+            np.vstack([q[:1], q, q[-1:]]), rate_hz=rate_hz, velocity_limit=robot.limits.velocity_rad_s,
+            acceleration_limit=acceleration_limit,
+        )  # fmt: skip
+    except TrajectoryError:
+        return None

@@ -16,9 +16,10 @@ from rig_energy import measured_energy
 from host.energy import check_trajectory
 from host.errors import MotionInfeasibleError
 from host.grid import Grid
-from host.optimal import OptimalMotion, optimal_motion, time_optimally
+from host.optimal import JOINTLY, SEQUENCED, OptimalMotion, optimal_motion, time_optimally
 from host.planning import plan
 from host.powermap import power_map
+from host.shaping import sequenced
 from host.trajectory import Trajectory, from_path
 from host.window import window_for
 from protocol.robot import Robot
@@ -30,10 +31,11 @@ def costs(robot: Robot, grid_1deg: Grid) -> np.ndarray:
 
 
 def motion(
-    robot: Robot, grid: Grid, costs: np.ndarray, start: tuple[int, int], goal: tuple[int, int], **kw: float
-) -> OptimalMotion:
+    robot: Robot, grid: Grid, costs: np.ndarray, start: tuple[int, int], goal: tuple[int, int],
+    *, deadline_s: float | None = None,
+) -> OptimalMotion:  # fmt: skip
     start_i, goal_i = grid.index_of(start, "start"), grid.index_of(goal, "goal")
-    return optimal_motion(robot, grid, costs, start_i, goal_i, acceleration_limit=20.0, **kw)
+    return optimal_motion(robot, grid, costs, start_i, goal_i, acceleration_limit=20.0, deadline_s=deadline_s)
 
 
 def straight_line(
@@ -244,10 +246,49 @@ def test_issue_19s_move_on_the_rig_within_its_done_when(
     reference optimum's energy plus half a point of the straight line's; the reference itself is
     bench/bench_reference.py's, 0.2722 and 0.3337 J on this rig), which path and timing refined
     together reach and the grid's paths timed optimally did not (0.2757 J)."""
-    kw = {} if deadline is None else {"deadline_s": deadline}
-    m = motion(robot, grid_1deg, costs, (20, -120), (160, 30), **kw)
+    m = motion(robot, grid_1deg, costs, (20, -120), (160, 30), deadline_s=deadline)
     assert m.chosen.endswith("refined jointly")
     assert measured_energy(robot, m.trajectory, m.window_s) <= most_j
+
+
+def test_move_10_folds_the_elbow_first_and_on_the_rig_comes_within_half_a_point_of_the_reference(
+    robot: Robot, grid_1deg: Grid, costs: np.ndarray
+) -> None:
+    """(150°, 20°) → (100°, −140°), bench move #10: its optimum holds the shoulder high while the
+    elbow folds and lowers it after, which no grid path does (each moves the shoulder first, and
+    the refinement from them stays there, 0.2319 J on the rig). The joints in sequence, refined,
+    reach it: at most the reference optimum's 0.2226 J on the rig (bench/bench_reference.py) plus
+    half a point of the straight line's 0.2507 J, with the shoulder near 150° a quarter of the way."""
+    m = motion(robot, grid_1deg, costs, (150, 20), (100, -140))
+    assert m.chosen == SEQUENCED + JOINTLY
+    quarter = np.degrees(m.trajectory.q[len(m.trajectory.q) // 4])
+    assert abs(quarter[0] - 150) < 10 and quarter[1] < -10  # the elbow folding, the shoulder high
+    assert m.energy.supply_j <= m.linear_optimal_j
+    assert measured_energy(robot, m.trajectory, m.window_s) <= 0.2226 + 0.005 * 0.2507
+
+
+@pytest.mark.parametrize(
+    ("start", "goal"), [((150, 20), (100, -140)), ((45, 90), (45, -90)), ((0, 0), (90, 30))]
+)
+def test_the_joints_in_sequence_one_throughout_the_other_in_the_second_half(
+    robot: Robot, start: tuple[float, float], goal: tuple[float, float]
+) -> None:
+    """The second start of the joint refinement: rest to rest within the limits, arriving at the
+    goal at its duration; the joint that travels further moves from the first samples, the other
+    rests until half way and then moves."""
+    a, b = np.radians(start), np.radians(goal)
+    traj = sequenced(robot, a, b, 1.8, 1000.0, 20.0)
+    assert traj is not None
+    assert traj.duration_s == pytest.approx(1.8)
+    np.testing.assert_allclose(traj.q[0], a)
+    np.testing.assert_allclose(traj.q[-1], b, atol=1e-12)
+    assert np.max(np.abs(traj.qd)) <= robot.limits.velocity_rad_s
+    assert np.max(np.abs(traj.qdd)) <= 20.0 * (1 + 1e-9)
+    first = int(np.argmax(np.abs(b - a)))
+    half = len(traj.q) // 2
+    assert np.all(traj.q[: half - 1, 1 - first] == a[1 - first])
+    assert abs(traj.q[half, first] - a[first]) > 0.3 * abs(b[first] - a[first])
+    assert sequenced(robot, a, b, 0.5, 1000.0, 20.0) is None  # too fast for the velocity limit
 
 
 def test_an_arm_too_heavy_for_its_motors_is_refused_with_the_figure(robot: Robot, grid_1deg: Grid) -> None:
