@@ -108,6 +108,7 @@ class Row:
     default_prediction_pct: float
     reference_prediction_pct: float
     followed: bool
+    straight_prediction_pct: float  # the worse of the straight lines' (linear, slowed where run)
 
 
 def collocate(
@@ -306,6 +307,7 @@ def bench_move(
     ref_predicted = window_energy(robot, reference, window).supply_j
     lin, opt = measured[LINEAR], measured[OPTIMAL]
     followed = all(s.tracking_ok is not False for s in [*comparison.summaries, ref])
+    straight = [m for m in (LINEAR, SLOWED) if m in measured]
     return Row(
         start_deg, goal_deg, what, deadline_s, window, lin.energy_j,
         measured[SLOWED].energy_j if SLOWED in measured else None,
@@ -314,6 +316,7 @@ def bench_move(
         opt.energy_j - ref.energy_j, 100 * (opt.energy_j - ref.energy_j) / lin.energy_j,
         100 * (predicted[OPTIMAL] - ref_predicted) / predicted[LINEAR], planner_s, solve_s,
         100 * (predicted[OPTIMAL] / opt.energy_j - 1), 100 * (ref_predicted / ref.energy_j - 1), followed,
+        max((100 * (predicted[m] / measured[m].energy_j - 1) for m in straight), key=abs),
     )  # fmt: skip
 
 
@@ -385,8 +388,12 @@ def main() -> None:
     )
     print(f"planner: median {statistics.median(planner):.2f} s, max {max(planner):.2f} s")
     worst = max(abs(x) for r in rows for x in (r.default_prediction_pct, r.reference_prediction_pct))
+    straight = max(abs(r.straight_prediction_pct) for r in rows)
     followed = all(r.followed for r in rows)
-    print(f"prediction against the analyzer: at worst {worst:.2f}%; every path followed: {followed}")
+    print(
+        f"prediction against the analyzer: at worst {worst:.2f}% (default, reference), {straight:.2f}% "
+        f"(the straight lines); every path followed: {followed}"
+    )
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:
             json.dump([asdict(r) for r in rows], f, indent=1)
