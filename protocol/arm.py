@@ -60,7 +60,7 @@ Drive = Callable[[tuple[float, ...]], tuple[float, float, float]]  # joint veloc
 SMOOTHING_SPEED = 0.01
 """rad/s over which the plant smooths its two kinks at rest by tanh(ω/ε): Coulomb friction's sign and
 the gearbox law's passage from driving to back-driven (:mod:`firmware_sim.motor`). The host's energy
-model and the firmware's drive (its constant ``backdrive_deadband_q16``) take theirs from here."""
+model and the firmware's drive (its constant ``gearbox_speed_q16``) take theirs from here."""
 
 
 @dataclass(frozen=True, slots=True)

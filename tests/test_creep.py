@@ -79,7 +79,7 @@ def test_the_c_drive_is_the_models_through_the_band(robot: Robot) -> None:
     """Bit for bit, at every velocity count across the blend's band and its ends, either sign."""
     k = build_constants(robot)
     c, python = native.firmware("c").controller(k), native.firmware("python").controller(k)
-    eps = k.backdrive_deadband_q16
+    eps = k.gearbox_speed_q16
     for tau in (-(2**31), -(2**22), -1, 1, 2**22, 2**31 - 1):
         for w in range(-BLEND_SPAN * eps - 2, BLEND_SPAN * eps + 3, 7):
             for ctl in (c, python):

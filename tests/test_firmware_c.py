@@ -351,7 +351,7 @@ def edge_constants(draw: st.DrawFn) -> FirmwareConstants:
         name: word()
         for name in (
             "kp_q16", "kd_q16", "g_shoulder_q28", "g_elbow_q28", "inv_2pi_q30", "rad_per_count_qn",
-            "vel_per_count_q24", "amp_per_nm_q16", "amp_per_nm_backdriven_q16", "backdrive_deadband_q16",
+            "vel_per_count_q24", "amp_per_nm_q16", "amp_per_nm_backdriven_q16", "gearbox_speed_q16",
             "ohm_q16", "volt_per_rad_s_q16", "inv_supply_q16",
         )
     }  # fmt: skip
@@ -586,11 +586,11 @@ def test_counts_wrap_as_the_model_wraps_them(counts: list[int]) -> None:
 
 @needs_c
 def test_every_outcome_of_the_drive_is_the_models() -> None:
-    """Saturation at the current and duty limits, both signs, and either side of the deadband."""
+    """Saturation at the current and duty limits, both signs, and either side of the gearbox band."""
     twins = fresh()
     k = twins.pc.k
     for tau in (INT32_MIN, -(2**20), -1, 0, 1, 2**20, INT32_MAX):
-        for motion in (INT32_MIN, -k.backdrive_deadband_q16 - 1, 0, k.backdrive_deadband_q16 + 1, INT32_MAX):
+        for motion in (INT32_MIN, -k.gearbox_speed_q16 - 1, 0, k.gearbox_speed_q16 + 1, INT32_MAX):
             for velocity in (INT32_MIN, 0, INT32_MAX):
                 twins.pc.velocity = twins.cc.velocity = [velocity] * 3  # type: ignore[assignment]
                 tau3, motion3 = [tau] * 3, [motion] * 3

@@ -134,9 +134,8 @@ class FirmwareConstants:
     # drive
     amp_per_nm_q16: int  # 1 / (N η kt): the motor drives the load (and holding)
     amp_per_nm_backdriven_q16: int  # η / (N kt): the load back-drives the motor (τ·ω ≪ −ε)
-    # Q16 rad/s: ε, the speed over which the drive blends the two as the gearbox law does (tanh);
-    # named for the hard deadband it was before issue 19, item 4 (the C bindings read it by name)
-    backdrive_deadband_q16: int
+    # Q16 rad/s: ε, the speed over which the drive blends the two as the gearbox law does (tanh)
+    gearbox_speed_q16: int
     ohm_q16: int
     volt_per_rad_s_q16: int  # ke · N: back-EMF per joint velocity
     inv_supply_q16: int
@@ -228,7 +227,7 @@ def build_constants(
             " A",
         ),
         **_drive_constants(a),
-        backdrive_deadband_q16=q(gearbox_speed, 16, "the gearbox law's smoothing speed", " rad/s"),
+        gearbox_speed_q16=q(gearbox_speed, 16, "the gearbox law's smoothing speed", " rad/s"),
         position_min_wire=limits.position_min,  # type: ignore[arg-type]
         position_max_wire=limits.position_max,  # type: ignore[arg-type]
         position_tolerance_wire=limits.tolerance,

@@ -319,7 +319,7 @@ class Controller:
         and exactly 0 while holding): ``i = τ / (N·kt·η_eff)`` with ``η_eff = η + (1/η − η)·b``,
         ``b = tanh(v/ε)`` where the load back-drives the motor at the speed v = −sgn(τ)·ω > 0
         (:func:`backdrive_blend_q16`), else b = 0 (driving, and holding). ε is
-        ``backdrive_deadband_q16``. In the current per torque of the driving form, A0 = 1/(N·η·kt),
+        ``gearbox_speed_q16``. In the current per torque of the driving form, A0 = 1/(N·η·kt),
         and of the back-driven one, A1 = η/(N·kt): ``1/A = 1/A0 + (1/A1 − 1/A0)·b``, so
         ``i = i0 · A1 / (A1 + (A0 − A1)·b)`` with ``i0 = τ·A0``.
 
@@ -330,7 +330,7 @@ class Controller:
         the shoulder's creep at −0.005 rad/s; 8.7% more supply energy than predicted).
         """
         k = self.k
-        limit, max_duty, eps = k.current_limit_q24, k.max_duty_q15, k.backdrive_deadband_q16
+        limit, max_duty, eps = k.current_limit_q24, k.max_duty_q15, k.gearbox_speed_q16
         a0, a1 = k.amp_per_nm_q16, k.amp_per_nm_backdriven_q16
         saturated = 0
         for j in range(3):

@@ -465,7 +465,7 @@ void fw_controller_drive(struct fw_controller *c, const int32_t tau_q28[FW_JOINT
 {
     const struct fw_constants *k = c->k;
     const int64_t limit = k->current_limit_q24, max_duty = k->max_duty_q15; /* >= 0 */
-    const int64_t eps = k->backdrive_deadband_q16;
+    const int64_t eps = k->gearbox_speed_q16;
     const int64_t a0 = k->amp_per_nm_q16, a1 = k->amp_per_nm_backdriven_q16;
     uint32_t saturated = 0;
     int j;

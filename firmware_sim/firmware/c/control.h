@@ -73,7 +73,7 @@ struct fw_constants {
     int32_t current_per_adc_q24;
     int32_t amp_per_nm_q16;
     int32_t amp_per_nm_backdriven_q16;
-    int32_t backdrive_deadband_q16; /* epsilon: the drive blends its two gearbox forms over it (tanh) */
+    int32_t gearbox_speed_q16; /* epsilon: the drive blends its two gearbox forms over it (tanh) */
     int32_t ohm_q16;
     int32_t volt_per_rad_s_q16;
     int32_t inv_supply_q16;

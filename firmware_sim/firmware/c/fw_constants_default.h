@@ -28,7 +28,7 @@
         .current_per_adc_q24 = 8192, \
         .amp_per_nm_q16 = 237449, \
         .amp_per_nm_backdriven_q16 = 85482, \
-        .backdrive_deadband_q16 = 655, \
+        .gearbox_speed_q16 = 655, \
         .ohm_q16 = 491520, \
         .volt_per_rad_s_q16 = 30147, \
         .inv_supply_q16 = 13653, \

@@ -162,7 +162,7 @@ static const struct {
     FIELD(current_per_adc_q24),
     FIELD(amp_per_nm_q16),
     FIELD(amp_per_nm_backdriven_q16),
-    FIELD(backdrive_deadband_q16),
+    FIELD(gearbox_speed_q16),
     FIELD(ohm_q16),
     FIELD(volt_per_rad_s_q16),
     FIELD(inv_supply_q16),
